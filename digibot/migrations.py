@@ -101,3 +101,10 @@ def _manifest_1_to_2(doc: dict) -> dict:
     """Version 2 added `instrument.adc_bits` to the embedded instrument description (default 12 bits, the
     value every version-1 scan's simulator and driver used)."""
     return doc
+
+
+@migration("ScanManifest", 2)
+def _manifest_2_to_3(doc: dict) -> dict:
+    """Version 3 added `pass_index` and `pose_hint` (defaults 1 and "upright": a version-2 folder held one
+    pass, the skull as first mounted)."""
+    return doc

@@ -11,6 +11,12 @@ from pathlib import Path
 from digibot import paths
 
 
+def _pose_names() -> list[str]:
+    from digibot.poses import names
+
+    return names()
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The `digibot scan` options."""
     ap = argparse.ArgumentParser(prog="digibot scan", description="Scan a skull with the Digibot into a scan "
@@ -20,7 +26,13 @@ def build_parser() -> argparse.ArgumentParser:
                     "JSON (a name wins over a same-named folder; an argument with a path separator or an "
                     "extension is a path); default: default")
     ap.add_argument("--out", default=None, help="new scan folder (default: out/scan-<UTC time>)")
-    ap.add_argument("--resume", metavar="DIR", default=None, help="continue the interrupted scan in DIR")
+    ap.add_argument("--resume", metavar="DIR", default=None, help="continue the interrupted scan in DIR (its last "
+                    "pass)")
+    ap.add_argument("--next-pass", action="store_true", help="with --resume DIR: the skull was re-mounted; scan the "
+                    "next pass into DIR/pass_NN, then register it to pass 1 and merge (no prompt)")
+    ap.add_argument("--pose-hint", metavar="NAME", default=None, help="with --next-pass: how the skull was re-mounted, "
+                    "the registration's starting point: " + ", ".join(_pose_names()) + " (default: face-up-30, "
+                    "what the guidance after pass 1 asks for)")
     ap.add_argument("--port", metavar="URL", default=None,
                     help="serial port or pyserial URL of a Digibot (/dev/ttyUSB0, socket://127.0.0.1:PORT, "
                          "the path `digibot sim` prints) or the simulator: sim://?seed=0&faults=bench&"
@@ -62,6 +74,12 @@ def main(argv: list[str] | None = None) -> int:
     if a.resume and a.out:
         print("digibot scan: give --resume DIR or --out DIR, not both", file=sys.stderr)
         return 2
+    if (a.next_pass or a.pose_hint) and not a.resume:
+        print("digibot scan: --next-pass and --pose-hint continue a scan: give --resume DIR", file=sys.stderr)
+        return 2
+    if a.pose_hint and not a.next_pass:
+        print("digibot scan: --pose-hint names the pose of a new pass: give --next-pass too", file=sys.stderr)
+        return 2
     if a.port and (a.faults or a.realtime is not None):
         print("digibot scan: --faults and --realtime drive the built-in simulator; with --port give them as "
               "sim:// URL parameters (sim://?faults=bench&scale=1)", file=sys.stderr)
@@ -98,8 +116,9 @@ def main(argv: list[str] | None = None) -> int:
 
     old = {sig: signal.signal(sig, on_stop_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        s = scan(a.config, out, port=port, seed=a.seed, resume=bool(a.resume), on_event=bar, scanner_hook=hook,
-                 sim_faults=a.faults, realtime_scale=a.realtime)
+        s = scan(a.config, out, port=port, seed=a.seed, resume=bool(a.resume) and not a.next_pass, on_event=bar,
+                 scanner_hook=hook, sim_faults=a.faults, realtime_scale=a.realtime, next_pass=a.next_pass,
+                 pose_hint=a.pose_hint)
     except (NotADigibot, ProtocolVersionError) as e:
         print(f"digibot scan: {port or 'the port'}: {e}", file=sys.stderr)
         return 2
@@ -120,6 +139,29 @@ def main(argv: list[str] | None = None) -> int:
     print(s.line())
     if s.faults:
         print("faults: " + ", ".join(f"{k} {v}" for k, v in sorted(s.faults.items())))
+    root = out
     if s.state != "done":
-        print(f"resume with: digibot scan --resume {s.folder}")
-    return 0 if s.state in ("done", "stopped") else 1
+        print(f"resume with: digibot scan --resume {root}")
+        return 0 if s.state == "stopped" else 1
+    return _after_pass(root, s.pass_index)
+
+
+def _after_pass(root: Path, index: int) -> int:
+    """A pass is complete: register and merge it (a later pass), then say what is still open and how to re-mount
+    (the guidance, also written into the scan folder). 2 when the registration refuses the pass."""
+    from processing.passes import RegistrationRefused, after_pass
+
+    try:
+        rep = after_pass(root, index)
+    except RegistrationRefused as e:
+        print(f"digibot scan: {root}: {e}", file=sys.stderr)
+        return 2
+    except ValueError as e:  # a scan too sparse to mesh or to register: said, the data kept
+        if index == 1:  # the scan itself is fine: only no guidance for it
+            print(f"no guidance after pass 1: {e}")
+            return 0
+        print(f"digibot scan: {root}: pass {index} not merged: {e}", file=sys.stderr)
+        return 1
+    for line in rep.lines:
+        print(line)
+    return 0

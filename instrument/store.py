@@ -4,6 +4,8 @@
     DIR/levels/level_NNNN.json   digibot.schemas.LevelRecord, one complete turn, written once
     DIR/levels/partial_NNNN.json the level in progress, rewritten at every checkpoint
     DIR/log.jsonl                state changes, phase steps, resume checks, faults, recoveries: one JSON a line
+    DIR/pass_NN/                 a later pass (NN = 02, 03, ...): the skull re-mounted, a scan folder of its own
+                                 (its manifest says pass_index and pose_hint); DIR itself is pass 1
 
 Every JSON file is replaced atomically (temp file, fsync, rename: digibot.schemas.save_json), so
 `kill -9` at any moment leaves the previous or the next version, never half a file. Nothing here
@@ -30,6 +32,21 @@ from instrument.scan_config import ScanConfig
 MANIFEST = "manifest.json"
 LEVELS = "levels"
 _LEVEL = re.compile(r"^level_(\d{4,})\.json$")
+_PASS = re.compile(r"^pass_(\d{2,})$")
+
+
+def pass_dir(root: str | Path, index: int) -> Path:
+    """The folder of pass `index` of the scan in `root` (pass 1 is `root` itself)."""
+    root = Path(root)
+    return root if index == 1 else root / f"pass_{index:02d}"
+
+
+def pass_indices(root: str | Path) -> list[int]:
+    """The passes the scan folder `root` holds (1, then each DIR/pass_NN with a manifest), in order."""
+    root = Path(root)
+    later = [int(m.group(1)) for p in root.iterdir() if (m := _PASS.match(p.name)) and (p / MANIFEST).is_file()] \
+        if root.is_dir() else []
+    return [1] + sorted(later)
 
 
 def utc_now() -> str:
@@ -48,13 +65,15 @@ class DeviceInfo(Strict):
 
 class ScanManifest(Strict):
     """DIR/manifest.json: what the scan is, where it stands, what it met."""
-    schema_version: Literal[2] = 2  # 2 added instrument.adc_bits (1 migrates: digibot/migrations.py)
+    schema_version: Literal[3] = 3  # 3 added pass_index, pose_hint; 2 instrument.adc_bits (digibot/migrations.py)
     scan_id: str
     state: Literal["created", "running", "paused", "stopped", "aborted", "complete"] = "created"
     config: ScanConfig
     instrument: InstrumentConfig
     device: Optional[DeviceInfo] = None
     seed: Optional[int] = Field(None, description="simulator seed (None on real hardware)")
+    pass_index: int = Field(1, ge=1, description="which mounting of the skull this folder scans (1: DIR itself)")
+    pose_hint: str = Field("upright", description="the pose the technician mounted it in (digibot/poses.py)")
     levels_planned: int = Field(ge=0)
     levels_done: list[int] = Field(default_factory=list)
     points: int = Field(0, ge=0, description="points with status ok in the complete levels")
@@ -78,7 +97,7 @@ class ScanFolder:
     # ------------------------------------------------------------ create / open
     @classmethod
     def create(cls, root: str | Path, config: ScanConfig, instrument: InstrumentConfig,
-               seed: int | None = None) -> "ScanFolder":
+               seed: int | None = None, pass_index: int = 1, pose_hint: str = "upright") -> "ScanFolder":
         """Start a new scan folder (FileExistsError if `root` holds anything)."""
         root = Path(root)
         if (root / MANIFEST).exists():
@@ -94,7 +113,7 @@ class ScanFolder:
             raise ValueError(f"scan config {config.name!r}: pitch_mm {config.pitch_mm:g} is below the elevator's "
                              f"step of {step_mm:g} mm (a pitch in metres?)")
         m = ScanManifest(scan_id=root.name, config=config, instrument=instrument, seed=seed,
-                         levels_planned=config.n_levels)
+                         levels_planned=config.n_levels, pass_index=pass_index, pose_hint=pose_hint)
         f = cls(root, m)
         f.save_manifest()  # first: a folder with anything in it is a scan folder (resumable)
         (root / LEVELS).mkdir(exist_ok=True)

@@ -22,6 +22,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="pace replies so wall time = virtual time x SCALE (1 = the real instrument); "
                         "the safety timers then run on the wall clock")
     p.add_argument("--mesh", help="skull mesh (mm, skull frame; default: the embedded skull)")
+    p.add_argument("--pose", help="a later scan pass: the skull mounted near this pose (digibot/poses.py), seeded "
+                   "by --seed (sim/placement.py)")
     p.add_argument("--faults", metavar="PROFILE", help="fault profile from config/sim.json (e.g. none, bench)")
     p.add_argument("--instrument-config", help="instrument JSON (default config/instrument.json)")
     p.add_argument("--sim-config", help="simulator JSON (default config/sim.json)")
@@ -46,6 +48,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.faults:
             scfg = scfg.with_profile(args.faults)
         mesh = load_mesh(args.mesh) if args.mesh else None
+        if args.pose:
+            from sim.device import default_mesh
+            from sim.protocol_sim import posed_mesh
+
+            mesh = posed_mesh(mesh if mesh is not None else default_mesh(), args.pose, args.seed)
         if args.realtime is not None:
             if args.realtime <= 0:
                 raise ValueError(f"--realtime must be > 0, got {args.realtime}")

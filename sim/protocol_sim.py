@@ -13,6 +13,8 @@ has called `sim.register()`; the driver never imports `sim`. Parameters (all opt
   passes its timeout on the device's clock; the fast tests' choice);
 - `scale` (> 0): real-time pacing of the pty, wall = virtual × scale (default: virtual time);
 - `mesh` (a path) and `shift` (`dx,dy,dz` mm, skull frame): a different object on the turntable;
+- `pose` (a digibot/poses.py name): a later scan pass's mounting — the object placed near that pose,
+  seeded by `seed` (sim/placement.py: 6–10° and 5–8 mm off it, resting on the plate);
 - `link`: the pty's stable symlink path (default: a temporary directory);
 - `device`: an id from `sim.device_url(device)`, to attach an existing SimDevice object.
 
@@ -35,7 +37,7 @@ from digibot.protocol.instrument import InstrumentConfig
 _DEVICES: weakref.WeakValueDictionary = weakref.WeakValueDictionary()  # id -> SimDevice (device_url)
 PTY_MARGIN_S = 0.5
 INPROC_MARGIN_S = 0.05
-_KEYS = {"seed", "faults", "mode", "scale", "mesh", "shift", "link", "device"}
+_KEYS = {"seed", "faults", "mode", "scale", "mesh", "shift", "pose", "link", "device"}
 
 
 def attach(device) -> str:
@@ -102,7 +104,18 @@ def build_device(p: dict[str, str], instrument: InstrumentConfig | None = None):
             raise ValueError(f"sim:// parameter shift={p['shift']!r}: want dx,dy,dz in mm")
         mesh = (mesh if mesh is not None else default_mesh()).copy()
         mesh.apply_translation(d)
+    if p.get("pose"):
+        mesh = posed_mesh(mesh if mesh is not None else default_mesh(), p["pose"], seed)
     return SimDevice(instrument=instrument, sim=scfg, mesh=mesh, seed=seed)
+
+
+def posed_mesh(mesh, pose: str, seed: int):
+    """A copy of `mesh` placed for a pass mounted near `pose` (ValueError naming a pose that is not one)."""
+    from sim.placement import placement
+
+    out = mesh.copy()
+    out.apply_transform(placement(out.vertices, pose, seed))
+    return out
 
 
 class Serial(SerialBase):

@@ -117,3 +117,21 @@ def sphere_mesh(radius_mm: float = 40.0, centre_z_mm: float = 50.0) -> trimesh.T
 def sphere_levels(radius_mm: float = 40.0, centre_z_mm: float = 50.0, n: int = 20) -> np.ndarray:
     """`n` levels (mm, shape (n,)) strictly inside the sphere's height, so every ring is a full turn."""
     return centre_z_mm + radius_mm * np.cos(np.linspace(math.pi * 0.95, math.pi * 0.05, n))
+
+
+def warped_skull(seed: int = 0, mean_shift_mm: float = 5.0, wavelength_mm: float = 80.0) -> trimesh.Trimesh:
+    """Another skull for the wrong-mount tests: the embedded one bent by a smooth seeded field (three sine
+    waves of `wavelength_mm` along random directions, one per axis) scaled so its vertices move by
+    `mean_shift_mm` on average; lowered back onto the plate (z >= 0)."""
+    from digibot.paths import SKULL_MESH
+
+    m = trimesh.load(SKULL_MESH, process=False)
+    rng = np.random.default_rng([seed, 0xBE4D])
+    v = np.asarray(m.vertices, float)
+    k = rng.normal(size=(3, 3))
+    k *= 2 * np.pi / wavelength_mm / np.linalg.norm(k, axis=1, keepdims=True)
+    d = np.sin(v @ k.T + rng.uniform(0, 2 * np.pi, 3))  # (n, 3): component i from wave i
+    d *= mean_shift_mm / np.linalg.norm(d, axis=1).mean()
+    w = v + d
+    w[:, 2] -= w[:, 2].min()
+    return trimesh.Trimesh(w, m.faces, process=False)

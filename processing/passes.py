@@ -1,0 +1,182 @@
+"""After a scan pass: register it to pass 1, merge the passes, say what is still open (docs/scan.md "Passes").
+
+Files it writes into the scan folder DIR (pass 1 is DIR itself, pass N is DIR/pass_NN, instrument/store.py):
+
+    DIR/pass_NN/registration.json  PassRegistration: the pass's placement in the skull frame, rms, overlap, verdict
+    DIR/merged.ply                 the passes as one surface, skull frame, mm; filled faces' vertices blue
+    DIR/merge.json                 MergeSummary: passes merged, faces, filled faces and area, the open holes
+    DIR/guidance.txt               the open holes and how to re-mount for the next pass
+    DIR/holes.png                  the surface from the front, left and right: holes numbered, filled faces blue
+
+A pass the registration refuses (another skull, or a hint far from how it was mounted) is moved aside to
+DIR/refused_pass_NN_<UTC time> (kept, never merged) and RegistrationRefused says why; pass 1 is untouched.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from pydantic import Field
+
+from digibot.poses import rotation as pose_rotation
+from digibot.schemas import Strict, load_json, save_json
+from processing import fill, holes, holes_view, merge, register
+from processing.mesh import save_mesh
+from processing.scan import load_scan
+
+REGISTRATION = "registration.json"
+FILLED_VERTEX_RGB = (80, 130, 235)
+BONE_VERTEX_RGB = (226, 218, 196)
+
+
+class RegistrationRefused(ValueError):
+    """A later pass does not fit pass 1: another skull on the mount, or a wrong pose hint."""
+
+
+class PassRegistration(Strict):
+    """DIR/pass_NN/registration.json: where the pass's turntable frame sits in the skull frame."""
+
+    pass_index: int = Field(ge=2)
+    pose_hint: str
+    rotation: list[list[float]] = Field(description="3 × 3: x_skull = rotation · x_pass + translation_mm")
+    translation_mm: list[float]
+    rms_mm: float = Field(description="RMS distance of the pass's points in the overlap to pass 1's surface")
+    overlap: float = Field(description="share of the pass's points within register.OVERLAP_MM of pass 1")
+    points: int
+    accepted: bool
+    message: str = ""
+    seconds: float = 0.0
+
+
+class MergeSummary(Strict):
+    """DIR/merge.json: what the merged surface is made of."""
+
+    passes: list[int]
+    registration_rms_mm: dict[str, float] = Field(default_factory=dict, description="pass -> rms (mm)")
+    faces: int
+    filled_faces: int
+    filled_area_mm2: float
+    max_fill_mm2: float = fill.MAX_FILL_MM2
+    open_holes: int
+    open_hole_area_mm2: float
+    next_pose: str = ""
+
+
+@dataclass
+class PassReport:
+    """What after_pass did: the lines to print and the merged surface."""
+
+    lines: list[str]
+    surface: merge.Surface
+    holes: list[holes.Hole] = field(default_factory=list)
+    registration: PassRegistration | None = None
+
+
+def pass_surface(folder: str | Path, index: int) -> merge.Surface:
+    """The ring mesh of one pass (its own turntable frame) with its small holes filled."""
+    mesh, filled = fill.mesh_with_fill(load_scan(folder, include_partial=False))
+    return merge.Surface(mesh, filled, np.full(len(mesh.faces), index))
+
+
+def _placed(s: merge.Surface, reg: PassRegistration) -> merge.Surface:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = np.array(reg.rotation), reg.translation_mm
+    m = s.mesh.copy()
+    m.apply_transform(T)
+    return merge.Surface(m, s.filled, s.source)
+
+
+def register_folder(root: Path, index: int, first: merge.Surface) -> PassRegistration:
+    """Register pass `index` of the scan in `root` to pass 1 and write its registration.json."""
+    from instrument.store import ScanFolder, pass_dir
+
+    folder = pass_dir(root, index)
+    f = ScanFolder.open(folder)
+    t0 = time.perf_counter()
+    r = register.register_pass(f.points_xyz(), first.scanned(), pose_rotation(f.manifest.pose_hint),
+                               seed=f.manifest.seed or 0)
+    rec = PassRegistration(pass_index=index, pose_hint=f.manifest.pose_hint, rotation=r.rotation.tolist(),
+                           translation_mm=r.translation_mm.tolist(), rms_mm=round(r.rms_mm, 5),
+                           overlap=round(r.overlap, 4), points=r.points, accepted=r.accepted, message=r.message,
+                           seconds=round(time.perf_counter() - t0, 2))
+    save_json(rec, folder / REGISTRATION)
+    f.log("registration", rms_mm=rec.rms_mm, overlap=rec.overlap, accepted=rec.accepted, message=rec.message)
+    return rec
+
+
+def _refuse(root: Path, index: int, rec: PassRegistration) -> RegistrationRefused:
+    from instrument.store import pass_dir
+
+    src = pass_dir(root, index)
+    dst = root / f"refused_pass_{index:02d}_{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}"
+    src.rename(dst)
+    return RegistrationRefused(
+        f"pass {index} refused: {rec.message}. Pass 1 is intact; the refused pass is kept in {dst}. Mount the "
+        f"skull of pass 1 and scan again: digibot scan --resume {root} --next-pass --pose-hint {rec.pose_hint}")
+
+
+def coloured(surface: merge.Surface) -> trimesh.Trimesh:
+    """The surface's mesh with vertex colours: filled (used only by filled faces) blue, the rest bone."""
+    m = surface.mesh.copy()
+    scanned_v = np.zeros(len(m.vertices), bool)
+    scanned_v[m.faces[~surface.filled].ravel()] = True
+    rgb = np.where(scanned_v[:, None], BONE_VERTEX_RGB, FILLED_VERTEX_RGB)
+    m.visual = trimesh.visual.ColorVisuals(m, vertex_colors=np.hstack([rgb, np.full((len(rgb), 1), 255)]))
+    return m
+
+
+def merged_surface(root: str | Path) -> tuple[merge.Surface, dict[int, PassRegistration]]:
+    """Every accepted pass of the scan in `root` merged (skull frame), and the registrations used."""
+    from instrument.store import pass_dir, pass_indices
+
+    root = Path(root)
+    first = pass_surface(root, 1)
+    regs, later = {}, []
+    for k in pass_indices(root)[1:]:
+        p = pass_dir(root, k) / REGISTRATION
+        if not p.is_file():
+            continue  # not complete, or not registered yet
+        rec = load_json(PassRegistration, p)
+        if rec.accepted:
+            regs[k] = rec
+            later.append(_placed(pass_surface(pass_dir(root, k), k), rec))
+    return merge.merge(first, later), regs
+
+
+def after_pass(root: str | Path, index: int) -> PassReport:
+    """Pass `index` of the scan in `root` is complete: register it (index > 1), merge, write the guidance."""
+    from instrument.store import MANIFEST, ScanManifest, pass_dir, pass_indices
+
+    root = Path(root)
+    rec = None
+    if index > 1:
+        rec = register_folder(root, index, pass_surface(root, 1))
+        if not rec.accepted:
+            raise _refuse(root, index, rec)
+    surface, regs = merged_surface(root)
+    found = holes.find_holes(surface.mesh)
+    done = [load_json(ScanManifest, pass_dir(root, k) / MANIFEST).pose_hint for k in pass_indices(root)]
+    pose, gain = holes.recommend_pose(found, done)
+    png = holes_view.holes_png(surface.mesh, surface.filled, found, root / "holes.png")
+    lines = []
+    if rec is not None:
+        lines.append(f"pass {index} registered to pass 1: rms {rec.rms_mm:.3f} mm over {rec.overlap:.0%} of its "
+                     f"points ({rec.seconds:.1f} s)")
+    if len(regs):
+        save_mesh(coloured(surface), root / "merged.ply")
+        lines.append(f"merged {1 + len(regs)} passes: {len(surface.mesh.faces)} faces, filled "
+                     f"{surface.filled_area_mm2:.0f} mm² in holes of at most {fill.MAX_FILL_MM2:g} mm² "
+                     f"-> {root / 'merged.ply'}")
+    lines += holes.guidance_lines(found, pose, gain, str(root), str(png))
+    from digibot.atomic import write_atomic
+
+    write_atomic(root / "guidance.txt", ("\n".join(lines) + "\n").encode())
+    save_json(MergeSummary(passes=[1] + sorted(regs), registration_rms_mm={str(k): r.rms_mm for k, r in regs.items()},
+                           faces=len(surface.mesh.faces), filled_faces=int(surface.filled.sum()),
+                           filled_area_mm2=round(surface.filled_area_mm2, 2), open_holes=len(found),
+                           open_hole_area_mm2=round(sum(h.area_mm2 for h in found), 1),
+                           next_pose=pose if found else ""), root / "merge.json")
+    return PassReport(lines, surface, found, rec)
