@@ -78,6 +78,9 @@ class ScanConfig(Strict):
     search: SearchConfig = Field(default_factory=SearchConfig)
     masks: list[Mask] = Field(default_factory=list)
     checkpoint_points: int = Field(64, gt=0, description="points between checkpoints (partial-level save, pause)")
+    stop_after_empty_levels: int = Field(0, ge=0, description="end the pass when this many levels in a row find "
+                                         "no spot after one that did (the top of the object, whose height in a "
+                                         "new pose nobody knows); 0: scan every level")
 
     @model_validator(mode="after")
     def _order(self):

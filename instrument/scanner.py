@@ -11,8 +11,9 @@ aborts (safe state: laser off, motors disabled). Stopped and aborted folders are
 `Scanner(folder, ...).run()` again continues where it stopped — after re-measuring points of
 the last complete level to check that the same object is on the turntable.
 
-A scan runs as passes (`Pass`: the levels one mounting of the object covers); today one pass,
-all levels. The lifecycle wraps passes, so a later multi-pass scan adds passes, not states.
+A scan runs as passes (`Pass`: the levels one mounting of the object covers). Each mounting is a
+scan folder of its own (pass 1 the scan folder, pass N its `pass_NN/`: instrument/store.py), run by
+this engine with the same lifecycle, so a pass is resumable like any scan; passes add folders, not states.
 """
 from __future__ import annotations
 
@@ -223,9 +224,10 @@ class Scanner:
 
     # ------------------------------------------------------------ lifecycle
     def passes(self) -> list[Pass]:
-        """The passes still to scan: one, the levels not complete yet."""
+        """The passes still to scan in this folder: its own (a scan folder is one mounting, the later ones are
+        folders of their own: instrument/store.py), the levels not complete yet."""
         done = set(self.folder.manifest.levels_done)
-        return [Pass(0, [k for k in range(len(self.level_steps)) if k not in done])]
+        return [Pass(self.folder.manifest.pass_index, [k for k in range(len(self.level_steps)) if k not in done])]
 
     def run(self) -> S:
         """Scan until done, stopped or aborted; returns the final state. Never deletes data.
@@ -274,11 +276,25 @@ class Scanner:
             return self._finish(S.ABORTED, f"{type(e).__name__}: {e}")
 
     def _run_pass(self, p: Pass) -> bool:
-        """Scan the pass's levels; False if stopped at a checkpoint."""
+        """Scan the pass's levels; False if stopped at a checkpoint. The pass ends early above the object
+        (ScanConfig.stop_after_empty_levels)."""
         for k in p.levels:
+            if self._above_object():
+                self.folder.log("top_reached", level=k, empty_levels=self.cfg.stop_after_empty_levels)
+                return True
             if self._scan_level(k) is None:
                 return False
         return True
+
+    def _above_object(self) -> bool:
+        """The last stop_after_empty_levels complete levels found no spot, and a level before them did."""
+        n = self.cfg.stop_after_empty_levels
+        done = sorted(self.folder.manifest.levels_done)
+        if n == 0 or len(done) <= n or done[-n:] != list(range(done[-1] - n + 1, done[-1] + 1)):
+            return False
+        if not self.folder.manifest.points:
+            return False
+        return all(not any(q.status == "ok" for q in self.folder.read_level(k).points) for k in done[-n:])
 
     def _finish(self, st: S, why: str = "") -> S:
         m = self.folder.manifest

@@ -33,6 +33,7 @@ from instrument.transport import open_port
 log = logging.getLogger("instrument.session")
 REAL_PORT_MARGIN_S = 0.05  # docs/protocol.md "Timeouts"
 NEXT_POSE = "face-up-30"  # the second pose that sees most of what the first misses (docs/scan.md "Passes")
+NEXT_CONFIG = "face"  # a later pass scans the face only, up to the top of the object (config/scan-face.json)
 
 
 @dataclass
@@ -119,8 +120,8 @@ def scan(config: ScanConfig | str | None, out: str | Path, *, port: str | None =
     nothing (no connection, manifest unchanged).
 
     Passes: `next_pass=True` starts the next mounting of the skull in `out/pass_NN` (`pose_hint`: how the
-    technician re-mounted it, digibot/poses.py; default NEXT_POSE), with the folder's config and seed unless
-    given; the previous pass must be complete. `resume=True` continues the folder's last pass."""
+    technician re-mounted it, digibot/poses.py; default NEXT_POSE), with config NEXT_CONFIG unless given and
+    the folder's seed; the previous pass must be complete. `resume=True` continues the folder's last pass."""
     inst = instrument or InstrumentConfig.load()
     pass_index, hint = 1, FIRST_POSE
     if next_pass:
@@ -133,7 +134,7 @@ def scan(config: ScanConfig | str | None, out: str | Path, *, port: str | None =
         pass_index = last.manifest.pass_index + 1
         seed = root.manifest.seed if root.manifest.seed is not None else seed
         if config is None:
-            config = root.manifest.config
+            config = NEXT_CONFIG
         inst = root.manifest.instrument
         out = pass_dir(out, pass_index)
         resume = False

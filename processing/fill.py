@@ -94,9 +94,10 @@ def filled_scan(scan: Scan) -> tuple[Scan, list[np.ndarray]]:
     return Scan(scan.folder, rings, scan.manifest), flags
 
 
-def mesh_with_fill(scan: Scan) -> tuple[trimesh.Trimesh, np.ndarray]:
-    """The scan's ring mesh with its small holes filled, and (faces,) bool: the filled faces (those using a
-    filled point), holes whose filled faces would exceed MAX_FILL_MM2 left open."""
+def mesh_with_fill(scan: Scan) -> tuple[trimesh.Trimesh, np.ndarray, list[np.ndarray]]:
+    """The scan's ring mesh with its small holes filled, (faces,) bool: the filled faces (those using a
+    filled point), holes whose filled faces would exceed MAX_FILL_MM2 left open; and per ring the (n,) bool
+    of positions filled."""
     filled, flags = filled_scan(scan)
     mesh = scan_to_mesh(filled)
     vflag = np.concatenate([f[r.ok] for f, r in zip(flags, filled.rings)])
@@ -113,4 +114,13 @@ def mesh_with_fill(scan: Scan) -> tuple[trimesh.Trimesh, np.ndarray]:
         if drop.any():
             mesh = trimesh.Trimesh(mesh.vertices, mesh.faces[~drop], process=False)
             face_filled = face_filled[~drop]
-    return mesh, face_filled
+            # positions only dropped faces used are open again
+            vkeep = np.zeros(len(vflag), bool)
+            vkeep[mesh.faces.ravel()] = True
+            vflag_kept = vflag & vkeep
+            starts = np.cumsum([0] + [int(r.ok.sum()) for r in filled.rings])
+            for k, r in enumerate(filled.rings):
+                f = np.zeros(len(r.ok), bool)
+                f[np.flatnonzero(r.ok)] = vflag_kept[starts[k]:starts[k + 1]]
+                flags[k] = f
+    return mesh, face_filled, flags

@@ -1,9 +1,14 @@
-"""The holes a scan left, from its own mesh (never from the simulator's truth), and what to do about them.
+"""The holes a scan left, from its own gaps and the later passes' meshes (never from the simulator's truth),
+and what to do about them.
 
-A hole is a closed loop of boundary edges (edges of one face only) of the scanned surface. Its area is the
-loop's vector area (the area of the flat patch it spans), its facing the patch's normal turned away from
-the turntable axis. The first and last rings are the surface's open ends, not holes: loops that touch them
-are left out. Holes at most MIN_REPORT_MM2 (what processing/fill.py fills) are not reported.
+Pass 1's grid (levels × turntable positions, skull frame) says where its beam found no spot. A gap is still
+open when no later pass (registered) has surface where that beam would have hit: the beam is cast at the
+later passes' scanned faces and must meet one within COVER_MM of where the gap's ring neighbours put the
+surface. Open gaps that touch (processing/fill.py's grid, wrapping round the turn) are a hole; those touching
+the first or last ring are the scan's open ends, not holes. A hole's area is its cells' (pitch × radius ×
+turntable step), its place the cells' centres (radius interpolated along the ring), its facing the normal of
+the plane through them turned away from the turntable axis. Holes at most MIN_REPORT_MM2 (what
+processing/fill.py fills) are not reported.
 
 `recommend_pose` picks the pose (digibot/poses.py) that turns the hole area most towards the beam: the beam
 is horizontal, so a surface facing up or down is seen at grazing incidence or not at all; a pose gains
@@ -17,16 +22,18 @@ import numpy as np
 import trimesh
 
 from digibot import poses
-from processing.fill import MAX_FILL_MM2
+from processing.fill import MAX_FILL_MM2, _wrapped_labels
+from processing.scan import Scan
 
 MIN_REPORT_MM2 = MAX_FILL_MM2
+COVER_MM = 10.0
 
 
 @dataclass
 class Hole:
-    """One hole: its loop ((k, 3) mm, skull frame), centre (3,), facing normal (3,), area (mm²)."""
+    """One hole: its cells' centres ((k, 3) mm, skull frame), centre (3,), facing normal (3,), area (mm²)."""
 
-    loop_mm: np.ndarray
+    points_mm: np.ndarray
     centre_mm: np.ndarray
     normal: np.ndarray
     area_mm2: float
@@ -41,58 +48,77 @@ class Hole:
         return f"{side}, {lr}, z {z:.0f} mm, facing {facing}"
 
 
-def boundary_loops(mesh: trimesh.Trimesh) -> list[np.ndarray]:
-    """Closed loops of boundary edges (edges of one face only), each a (k,) array of vertex indices in walking
-    order. At a vertex where loops touch, the walk takes the edge that turns least, so touching holes
-    come out as separate loops."""
-    e = mesh.edges_sorted
-    u, cnt = np.unique(e, axis=0, return_counts=True)
-    b = u[cnt == 1]
-    nb: dict[int, list[int]] = {}
-    for i, (p, q) in enumerate(b):
-        nb.setdefault(int(p), []).append(i)
-        nb.setdefault(int(q), []).append(i)
-    used = np.zeros(len(b), bool)
-    loops = []
-    for i0 in range(len(b)):
-        if used[i0]:
-            continue
-        used[i0] = True
-        start, cur = int(b[i0, 0]), int(b[i0, 1])
-        path = [start]
-        while cur != start and len(path) <= len(b):
-            path.append(cur)
-            free = [j for j in nb[cur] if not used[j]]
-            if not free:
-                break
-            j = free[0]
-            used[j] = True
-            cur = int(b[j, 1] if b[j, 0] == cur else b[j, 0])
-        if cur == start and len(path) >= 3:
-            loops.append(np.array(path))
-    return loops
+def _laser_mm(scan: Scan) -> float:
+    try:
+        return float(scan.manifest["instrument"]["geometry"]["laser_distance_mm"])
+    except (KeyError, TypeError, ValueError):
+        from digibot.protocol.instrument import InstrumentConfig
+
+        return InstrumentConfig.load().geometry.laser_distance_mm
 
 
-def find_holes(mesh: trimesh.Trimesh, min_area_mm2: float = MIN_REPORT_MM2) -> list[Hole]:
-    """The holes of `mesh` (skull frame) larger than `min_area_mm2`, largest first."""
-    if len(mesh.faces) == 0:
-        return []
-    zlo, zhi = mesh.vertices[:, 2].min(), mesh.vertices[:, 2].max()
+def open_gaps(scan: Scan, filled: list[np.ndarray], cover: list[trimesh.Trimesh]):
+    """(open (L, P) bool, cell centres (L, P, 3) mm, cell areas (L, P) mm²) of pass 1's grid: gaps neither
+    filled (per ring (n,) bool) nor covered by a face of `cover` (later passes, skull frame)."""
+    ok = np.stack([r.ok for r in scan.rings])
+    ang = np.stack([np.asarray(r.turntable_deg, float) for r in scan.rings]) % 360.0
+    z = np.array([r.z_mm for r in scan.rings])
+    xyz = np.stack([r.xyz_mm for r in scan.rings])
+    w = -np.radians(ang)
+    rad = xyz[..., 0] * np.cos(w) + xyz[..., 1] * np.sin(w)
+    est = np.full(ok.shape, np.nan)
+    for k in range(len(z)):
+        if ok[k].sum() >= 2:
+            est[k] = np.interp(ang[k], ang[k][ok[k]], rad[k][ok[k]], period=360.0)
+    gaps = ~ok & ~np.stack(filled) & np.isfinite(est)
+    li, pi = np.nonzero(gaps)
+    centres = np.stack([est * np.cos(w), est * np.sin(w), np.broadcast_to(z[:, None], ok.shape)], axis=-1)
+    if len(li) and cover:
+        L = _laser_mm(scan)
+        u = np.stack([np.cos(w[li, pi]), np.sin(w[li, pi]), np.zeros(len(li))], axis=1)
+        origin = L * u + np.stack([np.zeros(len(li)), np.zeros(len(li)), z[li]], axis=1)
+        hit = np.zeros(len(li), bool)
+        for m in cover:
+            if len(m.faces) == 0:
+                continue
+            loc, ray, _ = m.ray.intersects_location(origin, -u, multiple_hits=True)
+            if len(ray):
+                r_hit = np.einsum("ij,ij->i", loc, u[ray])
+                near = np.abs(r_hit - est[li[ray], pi[ray]]) <= COVER_MM
+                hit[np.unique(ray[near])] = True
+        gaps[li[hit], pi[hit]] = False
+    pitch = float(np.median(np.diff(z))) if len(z) > 1 else 1.0
+    step = np.radians(360.0 / ok.shape[1])
+    area = pitch * np.abs(np.nan_to_num(est)) * step
+    return gaps, centres, area
+
+
+def find_holes(scan: Scan, filled: list[np.ndarray], cover: list[trimesh.Trimesh],
+               min_area_mm2: float = MIN_REPORT_MM2) -> list[Hole]:
+    """The holes of pass 1's grid still open after `cover` (module docstring), largest first."""
+    if len({len(r.ok) for r in scan.rings}) != 1:
+        return []  # rings of different positions (a partial or masked level): no grid to walk
+    gaps, centres, area = open_gaps(scan, filled, cover)
+    lab = _wrapped_labels(gaps)
+    bad = set(np.unique(lab[0])) | set(np.unique(lab[-1]))
     out = []
-    for g in boundary_loops(mesh):
-        p = mesh.vertices[g]
-        if p[:, 2].min() <= zlo + 1.5 or p[:, 2].max() >= zhi - 1.5:
-            continue  # the open ends of the scan
-        q = p
-        c = q.mean(axis=0)
-        va = 0.5 * np.cross(q - c, np.roll(q, -1, axis=0) - c).sum(axis=0)
-        area = float(np.linalg.norm(va))
-        if area <= min_area_mm2:
+    for h in np.unique(lab[lab > 0]):
+        if h in bad:
             continue
-        n = va / area
+        cells = lab == h
+        a = float(area[cells].sum())
+        if a <= min_area_mm2:
+            continue
+        p = centres[cells]
+        c = p.mean(axis=0)
+        if len(p) >= 3:
+            n = np.linalg.svd(p - c, full_matrices=False)[2][-1]
+        else:
+            n = np.array([c[0], c[1], 0.0])
+        n = n / (np.linalg.norm(n) or 1.0)
         if np.dot(n[:2], c[:2]) < 0:  # away from the turntable axis
             n = -n
-        out.append(Hole(q, c, n, area))
+        out.append(Hole(p, c, n, a))
     return sorted(out, key=lambda h: -h.area_mm2)
 
 

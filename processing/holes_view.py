@@ -1,5 +1,5 @@
 """A picture of a scan's holes: the surface seen from the front, the skull's left and its right (orthographic,
-PX_PER_MM), scanned faces in bone grey, filled faces in blue, each reported hole's loop in red with its
+PX_PER_MM), scanned faces in bone grey, filled faces in blue, each reported hole's cells in red with its
 number (processing/holes.py). Drawn from the scan's own mesh only; no GL needed (points splatted through a
 depth buffer), so it runs wherever the scanner runs.
 """
@@ -36,20 +36,26 @@ def _panel(pts, nrm, col, holes, view, lo, size, seed) -> Image.Image:
     order = np.flatnonzero(inside)[np.argsort(depth[inside])]  # far first: the near point is written last
     shade = np.clip(0.25 + 0.75 * np.abs(nrm @ toward), 0, 1)
     rgb = (col[order] * shade[order, None]).astype(np.uint8)
+    zbuf = np.full((H, W), -np.inf)
     for du in (0, 1):  # a 2 × 2 splat: no background speckle between samples
         for dv in (0, 1):
             img[np.minimum(iv[order] + dv, H - 1), np.minimum(iu[order] + du, W - 1)] = rgb
+            zbuf[np.minimum(iv[order] + dv, H - 1), np.minimum(iu[order] + du, W - 1)] = depth[order]
     im = Image.fromarray(img)
     d = ImageDraw.Draw(im)
     for k, h in enumerate(holes, 1):
-        if np.dot(h.normal, toward) < 0.2:
-            continue  # a hole facing away from this view is drawn where it faces
-        q = h.loop_mm
-        xy = list(zip(((q @ right) - lo[0]) * PX_PER_MM, (lo[1] + H / PX_PER_MM - (q @ up)) * PX_PER_MM))
-        d.line(xy + xy[:1], fill=HOLE_RGB, width=2)
+        q = h.points_mm
+        hu = ((q @ right) - lo[0]) * PX_PER_MM
+        hv = (lo[1] + H / PX_PER_MM - (q @ up)) * PX_PER_MM
+        hd = q @ toward
+        for x, y, dep in zip(hu, hv, hd):
+            i, j = int(x), int(y)
+            if 0 <= i < W and 0 <= j < H and dep >= zbuf[j, i] - 2.0:  # not hidden behind surface
+                d.rectangle((i - 1, j - 1, i + 2, j + 2), fill=HOLE_RGB)
         c = h.centre_mm
-        d.text((float((c @ right - lo[0]) * PX_PER_MM) + 4, float((lo[1] + H / PX_PER_MM - c @ up) * PX_PER_MM)),
-               str(k), fill=(255, 255, 0))
+        if np.dot(h.normal, toward) > 0.3:
+            d.text((float((c @ right - lo[0]) * PX_PER_MM) + 6, float((lo[1] + H / PX_PER_MM - c @ up) * PX_PER_MM)),
+                   str(k), fill=(255, 255, 0))
     d.text((6, 4), view, fill=(255, 255, 255))
     return im
 

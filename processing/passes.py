@@ -77,8 +77,14 @@ class PassReport:
 
 def pass_surface(folder: str | Path, index: int) -> merge.Surface:
     """The ring mesh of one pass (its own turntable frame) with its small holes filled."""
-    mesh, filled = fill.mesh_with_fill(load_scan(folder, include_partial=False))
-    return merge.Surface(mesh, filled, np.full(len(mesh.faces), index))
+    return _pass(folder, index)[0]
+
+
+def _pass(folder: str | Path, index: int):
+    """(Surface, the scan, per ring the (n,) bool of filled positions) of one pass."""
+    scan = load_scan(folder, include_partial=False)
+    mesh, filled, flags = fill.mesh_with_fill(scan)
+    return merge.Surface(mesh, filled, np.full(len(mesh.faces), index)), scan, flags
 
 
 def _placed(s: merge.Surface, reg: PassRegistration) -> merge.Surface:
@@ -128,12 +134,13 @@ def coloured(surface: merge.Surface) -> trimesh.Trimesh:
     return m
 
 
-def merged_surface(root: str | Path) -> tuple[merge.Surface, dict[int, PassRegistration]]:
-    """Every accepted pass of the scan in `root` merged (skull frame), and the registrations used."""
+def merged_surface(root: str | Path, first_pass=None) -> tuple[merge.Surface, dict[int, PassRegistration], list]:
+    """Every accepted pass of the scan in `root` merged (skull frame), the registrations used, and the later
+    passes' surfaces (skull frame). `first_pass`: _pass(root, 1) if already read."""
     from instrument.store import pass_dir, pass_indices
 
     root = Path(root)
-    first = pass_surface(root, 1)
+    first = (first_pass or _pass(root, 1))[0]
     regs, later = {}, []
     for k in pass_indices(root)[1:]:
         p = pass_dir(root, k) / REGISTRATION
@@ -143,7 +150,7 @@ def merged_surface(root: str | Path) -> tuple[merge.Surface, dict[int, PassRegis
         if rec.accepted:
             regs[k] = rec
             later.append(_placed(pass_surface(pass_dir(root, k), k), rec))
-    return merge.merge(first, later), regs
+    return merge.merge(first, later), regs, later
 
 
 def after_pass(root: str | Path, index: int) -> PassReport:
@@ -152,12 +159,13 @@ def after_pass(root: str | Path, index: int) -> PassReport:
 
     root = Path(root)
     rec = None
+    first = _pass(root, 1)
     if index > 1:
-        rec = register_folder(root, index, pass_surface(root, 1))
+        rec = register_folder(root, index, first[0])
         if not rec.accepted:
             raise _refuse(root, index, rec)
-    surface, regs = merged_surface(root)
-    found = holes.find_holes(surface.mesh)
+    surface, regs, later = merged_surface(root, first)
+    found = holes.find_holes(first[1], first[2], [s.scanned() for s in later])
     done = [load_json(ScanManifest, pass_dir(root, k) / MANIFEST).pose_hint for k in pass_indices(root)]
     pose, gain = holes.recommend_pose(found, done)
     png = holes_view.holes_png(surface.mesh, surface.filled, found, root / "holes.png")
