@@ -1,7 +1,9 @@
 """`digibot demo`: the project's main job on the embedded default, every step real.
 
-1. start the simulator on a pty and scan the embedded skull through it (progress bar);
-2. mesh the scan and reduce the mesh (the paper's 75 %);
+1. start the simulator on a pty and scan the embedded skull through it (progress bar), then re-mount it as
+   the guidance after pass 1 says and scan the second pass (the simulator places it near that pose);
+2. register the second pass to the first, merge them into one surface (small holes filled, drawn blue),
+   and reduce the mesh (the paper's 75 %);
 3. photograph the matching head: the embedded skull under its soft-tissue layer grown from depths drawn
    with the seed in config/demo.json (not the table's means), through a camera the fit is not told (no
    EXIF: it knows only the 35 mm focal-length range); facial landmarks placed with 1 px of noise;
@@ -43,6 +45,9 @@ class DemoConfig(Strict):
 
     seed: int
     scan_config: str = "default"
+    next_pass_pose: str | None = Field("face-up-30", description="the second pass's pose hint (digibot/poses.py); "
+                                       "null: one pass")
+    next_pass_config: str = "face"
     reduction: float = Field(0.75, gt=0, lt=1)
     camera: DemoCamera
     photo_width_px: int = Field(gt=15)
@@ -117,6 +122,7 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig, out=print) -> dict:
     import sim
     from instrument import session
     from processing import enhance as E
+    from processing import passes
     from processing.mesh import save_mesh, scan_to_mesh
     from processing.photo import read_image, write_image
     from processing.reduce import reduce_mesh
@@ -139,15 +145,30 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig, out=print) -> dict:
                                on_event=progress_bar())
         if summary.state != "done":
             raise RuntimeError(f"scan ended in state {summary.state}: {summary.line()}")
-        note["done"] = summary.line()
+        lines = [summary.line()]
+        if cfg.next_pass_pose:
+            guide = passes.after_pass(summary.folder, 1)
+            out("\n".join("      " + g for g in guide.lines))
+            second = session.scan(cfg.next_pass_config, summary.folder, next_pass=True,
+                                  pose_hint=cfg.next_pass_pose, on_event=progress_bar())
+            if second.state != "done":
+                raise RuntimeError(f"pass 2 ended in state {second.state}: {second.line()}")
+            lines.append(second.line())
+        note["done"] = "\n      ".join(lines)
 
-    with steps.step(f"mesh the scan and reduce it by {cfg.reduction:.0%}") as note:
-        full = scan_to_mesh(summary.folder)
+    with steps.step(f"register and merge the passes, reduce by {cfg.reduction:.0%}" if cfg.next_pass_pose
+                    else f"mesh the scan and reduce it by {cfg.reduction:.0%}") as note:
+        if cfg.next_pass_pose:
+            rep = passes.after_pass(summary.folder, 2)
+            full = passes.coloured(rep.surface)
+            merged_note = f"{rep.lines[0]}; {rep.lines[1]}; "
+        else:
+            full, merged_note = scan_to_mesh(summary.folder), ""
         red = reduce_mesh(full, cfg.reduction)
-        mesh_path = save_mesh(red.mesh, out_dir / "skull_scan.ply")
-        mesh = red.mesh
-        note["done"] = (f"{len(full.vertices)} vertices, {len(full.faces)} faces -> {red.method} {red.faces_out} faces "
-                        f"-> {mesh_path}")
+        mesh = passes.transfer_colours(full, red.mesh) if cfg.next_pass_pose else red.mesh
+        mesh_path = save_mesh(mesh, out_dir / "skull_scan.ply")
+        note["done"] = (f"{merged_note}{len(full.vertices)} vertices, {len(full.faces)} faces -> {red.method} "
+                        f"{red.faces_out} faces -> {mesh_path}")
 
     with steps.step("photograph the matching head (soft tissue drawn from the table, seed fixed)") as note:
         head = heads.embedded_head(cfg.seed)
@@ -235,6 +256,10 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig, out=print) -> dict:
     t = rendered.truth_errors or {}
     return {
         "points": summary.points,
+        "passes": 2 if cfg.next_pass_pose else 1,
+        "points_pass_2": second.points if cfg.next_pass_pose else 0,
+        "registration_rms_mm": rep.registration.rms_mm if cfg.next_pass_pose else None,
+        "filled_area_mm2": round(rep.surface.filled_area_mm2, 1) if cfg.next_pass_pose else 0.0,
         "faces": int(len(mesh.faces)),
         "faces_full": int(len(full.faces)),
         "fit_rms_px": round(fit.rms_px, 3),

@@ -14,7 +14,7 @@ from PIL import Image, ImageDraw
 from processing.holes import Hole
 
 PX_PER_MM = 2.0
-SAMPLES_PER_MM2 = 4.0
+SAMPLES_PER_MM2 = 3.0
 BONE = np.array([226, 218, 196], float)
 FILLED = np.array([80, 130, 235], float)
 HOLE_RGB = (230, 20, 20)

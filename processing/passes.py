@@ -28,8 +28,13 @@ from processing.mesh import save_mesh
 from processing.scan import load_scan
 
 REGISTRATION = "registration.json"
+# The ring zipper joins neighbours whatever their depth: where the beam steps from the nose to the cheek,
+# or from the chin to the throat, a face spans surface that is not there (2 mm mean error in a tilted
+# pass). Neighbours are 1 mm × ≤ 3.5 mm apart (2° at 100 mm); a surface 65° from the beam more than
+# doubles that (bench/scan2.py: 6 mm lost two landmarks, 8 mm keeps them at 0.024 mm mean error).
+MAX_EDGE_MM = 8.0
 FILLED_VERTEX_RGB = (80, 130, 235)
-BONE_VERTEX_RGB = (226, 218, 196)
+BONE_VERTEX_RGB = (219, 209, 178)  # render/gl.py's BONE_RGB: the scanned bone looks as an uncoloured mesh
 
 
 class RegistrationRefused(ValueError):
@@ -81,10 +86,13 @@ def pass_surface(folder: str | Path, index: int) -> merge.Surface:
 
 
 def _pass(folder: str | Path, index: int):
-    """(Surface, the scan, per ring the (n,) bool of filled positions) of one pass."""
+    """(Surface, the scan, per ring the (n,) bool of filled positions) of one pass; faces that bridge a step in
+    depth (an edge over MAX_EDGE_MM) dropped."""
     scan = load_scan(folder, include_partial=False)
     mesh, filled, flags = fill.mesh_with_fill(scan)
-    return merge.Surface(mesh, filled, np.full(len(mesh.faces), index)), scan, flags
+    keep = merge.longest_edge_mm(mesh) <= MAX_EDGE_MM
+    mesh = merge.submesh(mesh, keep)
+    return merge.Surface(mesh, filled[keep], np.full(len(mesh.faces), index)), scan, flags
 
 
 def _placed(s: merge.Surface, reg: PassRegistration) -> merge.Surface:
@@ -95,21 +103,24 @@ def _placed(s: merge.Surface, reg: PassRegistration) -> merge.Surface:
     return merge.Surface(m, s.filled, s.source)
 
 
-def register_folder(root: Path, index: int, first: merge.Surface) -> PassRegistration:
-    """Register pass `index` of the scan in `root` to pass 1 and write its registration.json."""
-    from instrument.store import ScanFolder, pass_dir
+def register_folder(root: Path, index: int, first: merge.Surface, scan=None) -> PassRegistration:
+    """Register pass `index` of the scan in `root` to pass 1 and write its registration.json (`scan`: the
+    pass's processing.scan.Scan if already read)."""
+    from instrument.store import MANIFEST, ScanFolder, ScanManifest, pass_dir
 
     folder = pass_dir(root, index)
-    f = ScanFolder.open(folder)
+    m = load_json(ScanManifest, folder / MANIFEST)
+    scan = scan or load_scan(folder, include_partial=False)
+    xyz = np.vstack([r.xyz_mm[r.ok] for r in scan.rings])
     t0 = time.perf_counter()
-    r = register.register_pass(f.points_xyz(), first.scanned(), pose_rotation(f.manifest.pose_hint),
-                               seed=f.manifest.seed or 0)
-    rec = PassRegistration(pass_index=index, pose_hint=f.manifest.pose_hint, rotation=r.rotation.tolist(),
+    r = register.register_pass(xyz, first.scanned(), pose_rotation(m.pose_hint), seed=m.seed or 0)
+    rec = PassRegistration(pass_index=index, pose_hint=m.pose_hint, rotation=r.rotation.tolist(),
                            translation_mm=r.translation_mm.tolist(), rms_mm=round(r.rms_mm, 5),
                            overlap=round(r.overlap, 4), points=r.points, accepted=r.accepted, message=r.message,
                            seconds=round(time.perf_counter() - t0, 2))
     save_json(rec, folder / REGISTRATION)
-    f.log("registration", rms_mm=rec.rms_mm, overlap=rec.overlap, accepted=rec.accepted, message=rec.message)
+    ScanFolder(folder, m).log("registration", rms_mm=rec.rms_mm, overlap=rec.overlap, accepted=rec.accepted,
+                              message=rec.message)
     return rec
 
 
@@ -134,13 +145,27 @@ def coloured(surface: merge.Surface) -> trimesh.Trimesh:
     return m
 
 
-def merged_surface(root: str | Path, first_pass=None) -> tuple[merge.Surface, dict[int, PassRegistration], list]:
+def transfer_colours(full: trimesh.Trimesh, reduced: trimesh.Trimesh) -> trimesh.Trimesh:
+    """`reduced` (a reduction of `full`) with the vertex colours of `full`'s nearest vertices (the filled marks
+    survive the polygon reduction)."""
+    from scipy.spatial import cKDTree
+
+    rgba = np.asarray(full.visual.vertex_colors)
+    j = cKDTree(full.vertices).query(reduced.vertices)[1]
+    out = reduced.copy()
+    out.visual = trimesh.visual.ColorVisuals(out, vertex_colors=rgba[j])
+    return out
+
+
+def merged_surface(root: str | Path, read: dict | None = None) -> tuple[merge.Surface, dict[int, PassRegistration],
+                                                                      list]:
     """Every accepted pass of the scan in `root` merged (skull frame), the registrations used, and the later
-    passes' surfaces (skull frame). `first_pass`: _pass(root, 1) if already read."""
+    passes' surfaces (skull frame). `read`: pass index -> _pass(...) of the passes already read."""
     from instrument.store import pass_dir, pass_indices
 
     root = Path(root)
-    first = (first_pass or _pass(root, 1))[0]
+    read = read or {}
+    first = (read.get(1) or _pass(root, 1))[0]
     regs, later = {}, []
     for k in pass_indices(root)[1:]:
         p = pass_dir(root, k) / REGISTRATION
@@ -149,7 +174,7 @@ def merged_surface(root: str | Path, first_pass=None) -> tuple[merge.Surface, di
         rec = load_json(PassRegistration, p)
         if rec.accepted:
             regs[k] = rec
-            later.append(_placed(pass_surface(pass_dir(root, k), k), rec))
+            later.append(_placed((read.get(k) or _pass(pass_dir(root, k), k))[0], rec))
     return merge.merge(first, later), regs, later
 
 
@@ -159,13 +184,14 @@ def after_pass(root: str | Path, index: int) -> PassReport:
 
     root = Path(root)
     rec = None
-    first = _pass(root, 1)
+    read = {1: _pass(root, 1)}
     if index > 1:
-        rec = register_folder(root, index, first[0])
+        read[index] = _pass(pass_dir(root, index), index)
+        rec = register_folder(root, index, read[1][0], read[index][1])
         if not rec.accepted:
             raise _refuse(root, index, rec)
-    surface, regs, later = merged_surface(root, first)
-    found = holes.find_holes(first[1], first[2], [s.scanned() for s in later])
+    surface, regs, later = merged_surface(root, read)
+    found = holes.find_holes(read[1][1], read[1][2], [s.scanned() for s in later])
     done = [load_json(ScanManifest, pass_dir(root, k) / MANIFEST).pose_hint for k in pass_indices(root)]
     pose, gain = holes.recommend_pose(found, done)
     png = holes_view.holes_png(surface.mesh, surface.filled, found, root / "holes.png")

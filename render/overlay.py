@@ -42,8 +42,12 @@ def skull_lighting() -> gl.Look:
 
 
 def render_skull(mesh: trimesh.Trimesh, cam: PinholeCamera) -> gl.Rendering:
-    """The skull mesh solid-shaded through the camera (colour, depth, mask at the camera's size)."""
-    return gl.render(mesh, cam, skull_lighting())
+    """The skull mesh solid-shaded through the camera (colour, depth, mask at the camera's size). A mesh with
+    vertex colours (a merged scan marks its filled holes so: processing/passes.py) is drawn in them."""
+    look = skull_lighting()
+    if getattr(mesh.visual, "kind", None) == "vertex":
+        look.vertex_rgb = np.asarray(mesh.visual.vertex_colors, float)[:, :3] / 255.0
+    return gl.render(mesh, cam, look)
 
 
 def _check_photo(photo: np.ndarray, shape: tuple[int, int]) -> np.ndarray:

@@ -135,3 +135,30 @@ def warped_skull(seed: int = 0, mean_shift_mm: float = 5.0, wavelength_mm: float
     w = v + d
     w[:, 2] -= w[:, 2].min()
     return trimesh.Trimesh(w, m.faces, process=False)
+
+
+def write_pass(root: str | Path, mesh: trimesh.Trimesh, *, pass_index: int = 1, pose_hint: str = "upright",
+               dz_mm: float = 2.0, positions: int = 180, seed: int = 0) -> Path:
+    """A complete scan pass of `mesh` (as it sits on the plate) as the scanner writes it (ScanManifest,
+    LevelRecords) into `root` (pass 1) or `root`/pass_NN, ray cast without the instrument (noise-free):
+    for tests of registration and merging that need whole passes in seconds."""
+    from instrument.scan_config import ScanConfig
+    from instrument.store import ScanFolder, pass_dir
+
+    inst = InstrumentConfig.load()
+    g = inst.geometry
+    top = min(float(mesh.bounds[1, 2]), g.elevator_max_mm)
+    cfg = ScanConfig.load("default").model_copy(update={"name": "synth", "z_start_mm": dz_mm / 2, "z_stop_mm": top,
+                                                        "pitch_mm": dz_mm, "positions_per_turn": positions})
+    f = ScanFolder.create(pass_dir(root, pass_index), cfg, inst, seed=seed, pass_index=pass_index,
+                          pose_hint=pose_hint)
+    steps = np.asarray(cfg.table_steps(g.table_steps_per_turn))
+    for k, step_z in enumerate(cfg.level_steps(g.elevator_steps_per_mm)):
+        z = step_z / g.elevator_steps_per_mm
+        deg, xyz, ok = cast_level(mesh, z, steps, g)
+        pts = [ScanPoint(step=int(s), turntable_deg=float(d), status="ok" if o else "gap",
+                         xyz_mm=tuple(map(float, p)) if o else None) for s, d, p, o in zip(steps, deg, xyz, ok)]
+        f.write_level(LevelRecord(level=k, z_mm=z, points=pts))
+    f.manifest.state = "complete"
+    f.save_manifest()
+    return f.root

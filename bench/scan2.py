@@ -1,0 +1,199 @@
+"""Benchmark: the embedded skull scanned in two passes (upright, then re-mounted face-up), registered and merged.
+
+    .venv/bin/python bench/scan2.py --json                 # scans both passes through the pty (~2-3 min)
+    .venv/bin/python bench/scan2.py --json --folder DIR    # measure a two-pass scan folder already made
+
+The bench knows the truth the software never sees: the embedded mesh and where the simulator put the
+skull for pass 2 (sim/placement.py with the folder's seed and pose hint). Figures (all mm unless named):
+
+- coverage: the share of the face region (FACE_REGION below, in code and in the JSON) of the true mesh,
+  sampled uniformly by area with N_SAMPLES seeded points, within COVER_MM of the scanned surface (scanned
+  faces only, filled faces excluded): `coverage` for pass 1 alone, `two_pass.coverage` merged;
+- registration_rms_mm: the overlap residual the software reports; registration_error_mm: RMS over the true
+  mesh's vertices of (estimated placement − true placement);
+- merged_mean_mm / merged_hausdorff_mm: one-sided, from the merged surface (area-sampled) to the truth;
+- landmarks_on_surface: embedded landmarks within 1 mm of the scanned surface (filled faces excluded);
+- instrument_time_s vs lower_bound_s: the sum over both passes (sim.truth.lower_bound_s per pass, on the
+  positions each pass scanned, the skull where the simulator put it).
+Prints one JSON object last.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+import sim
+from digibot.protocol.instrument import InstrumentConfig
+
+N_SAMPLES = 200_000
+COVER_MM = 0.5
+LANDMARK_MM = 1.0
+ORBIT_RIM = ("supraorbitale", "ectoconchion", "orbitale", "dacryon")
+NASAL_RIM = ("rhinion", "alare_l", "anterior_nasal_spine", "alare_r")
+POCKET_DEPTH_MM = 5.0
+POCKET_GROW = 1.3
+FACE_REGION = (f"true-mesh points with x > mean x of zygion_l and zygion_r, except the orbits' and the nasal "
+               f"aperture's interiors: points more than {POCKET_DEPTH_MM} mm behind the plane fitted through the "
+               f"rim landmarks (orbit: {', '.join(ORBIT_RIM)}; nasal: {', '.join(NASAL_RIM)}) whose projection "
+               f"on it falls inside the rim polygon grown {POCKET_GROW}x about its centre")
+
+
+def _pocket(p: np.ndarray, rim: np.ndarray) -> np.ndarray:
+    """(n,) bool: points of `p` deeper than POCKET_DEPTH_MM behind the rim's plane, inside its polygon."""
+    c = rim.mean(axis=0)
+    _, _, vt = np.linalg.svd(rim - c)
+    n = vt[2] if vt[2][0] > 0 else -vt[2]  # the plane's normal towards the face (+x)
+    poly = np.stack([(rim - c) @ vt[0], (rim - c) @ vt[1]], axis=1) * POCKET_GROW
+    q = np.stack([(p - c) @ vt[0], (p - c) @ vt[1]], axis=1)
+    e = np.roll(poly, -1, axis=0) - poly
+    cr = e[None, :, 0] * (q[:, None, 1] - poly[None, :, 1]) - e[None, :, 1] * (q[:, None, 0] - poly[None, :, 0])
+    inside = (cr >= 0).all(axis=1) | (cr <= 0).all(axis=1)
+    return inside & ((p - c) @ n < -POCKET_DEPTH_MM)
+
+
+def face_region(p: np.ndarray, lms: dict[str, np.ndarray]) -> np.ndarray:
+    """(n,) bool: the points of `p` ((n, 3) mm, skull frame) in FACE_REGION."""
+    keep = p[:, 0] > (lms["zygion_l"][0] + lms["zygion_r"][0]) / 2
+    for s in ("l", "r"):
+        keep &= ~_pocket(p, np.array([lms[f"{n}_{s}"] for n in ORBIT_RIM]))
+    keep &= ~_pocket(p, np.array([lms[n] for n in NASAL_RIM]))
+    return keep
+
+
+def distance(mesh: trimesh.Trimesh, pts: np.ndarray) -> np.ndarray:
+    """(n,) distance (mm) from each point to `mesh`."""
+    return trimesh.proximity.ProximityQuery(mesh).on_surface(pts)[1]
+
+
+def pass_lower_bound(inst, folder, mesh) -> float:
+    """sim.truth.lower_bound_s of the positions this pass's folder scanned, the skull `mesh` as placed."""
+    from instrument.store import ScanFolder
+    from sim.truth import Truth, lower_bound_s
+
+    f = ScanFolder.open(folder)
+    truth = Truth(inst, mesh=mesh)
+    z, steps, ang = [], [], []
+    for r in f.levels():
+        st = np.array(sorted(p.step for p in r.points), np.int64)
+        t = truth.true_spots(r.z_mm, st)
+        z.append(r.z_mm)
+        steps.append(st)
+        ang.append(np.where(t.visible, t.sensor_deg, np.nan))
+    return lower_bound_s(inst, z, steps, ang)
+
+
+def measure(root: Path) -> dict:
+    """The figures of the two-pass scan folder `root` (module docstring)."""
+    from fitting.landmarks import embedded_skull_landmarks
+    from instrument.store import ScanFolder, pass_dir
+    from processing import passes
+    from processing.passes import PassRegistration
+    from digibot.schemas import load_json
+    from sim.device import default_mesh
+    from sim.placement import placement
+
+    inst = InstrumentConfig.load()
+    truth = default_mesh()
+    lms = {lm.name: np.array(lm.xyz_mm) for lm in embedded_skull_landmarks().landmarks}
+    pts, _ = trimesh.sample.sample_surface(truth, N_SAMPLES, seed=0)
+    face = pts[face_region(pts, lms)]
+    first = passes.pass_surface(root, 1)
+    merged, regs, _ = passes.merged_surface(root)
+    lm_xyz = np.array(list(lms.values()))
+
+    d1 = distance(first.scanned(), face)
+    d2 = distance(merged.scanned(), face)
+    l1 = distance(first.scanned(), lm_xyz)
+    l2 = distance(merged.scanned(), lm_xyz)
+    on_merged, _ = trimesh.sample.sample_surface(merged.mesh, N_SAMPLES, seed=1)
+    dm = distance(truth, on_merged)
+
+    f1 = ScanFolder.open(root)
+    t_inst, t_bound = f1.manifest.instrument_time_s, pass_lower_bound(inst, root, truth)
+    reg_err, reg_rms = None, None
+    f2 = ScanFolder.open(pass_dir(root, 2))
+    T = placement(truth.vertices, f2.manifest.pose_hint, f2.manifest.seed or 0)
+    posed = truth.copy()
+    posed.apply_transform(T)
+    t_inst += f2.manifest.instrument_time_s
+    t_bound += pass_lower_bound(inst, pass_dir(root, 2), posed)
+    rp = pass_dir(root, 2) / passes.REGISTRATION
+    if rp.is_file():
+        rec = load_json(PassRegistration, rp)
+        R, t = np.array(rec.rotation), np.array(rec.translation_mm)
+        est = posed.vertices @ R.T + t
+        reg_err = float(np.sqrt(np.mean(np.sum((est - truth.vertices) ** 2, axis=1))))
+        reg_rms = rec.rms_mm
+    return {
+        "coverage": round(float((d1 <= COVER_MM).mean()), 4),
+        "coverage_definition": {"region": FACE_REGION, "samples": N_SAMPLES, "face_samples": int(len(face)),
+                                "within_mm": COVER_MM, "seed": 0},
+        "landmarks_on_surface_single_pass": int((l1 <= LANDMARK_MM).sum()),
+        "landmarks": len(lms),
+        "two_pass": {
+            "coverage": round(float((d2 <= COVER_MM).mean()), 4),
+            "registration_rms_mm": reg_rms,
+            "registration_error_mm": None if reg_err is None else round(reg_err, 4),
+            "merged_mean_mm": round(float(dm.mean()), 4),
+            "merged_hausdorff_mm": round(float(dm.max()), 3),
+            "filled_area_mm2": round(merged.filled_area_mm2, 1),
+            "landmarks_on_surface": int((l2 <= LANDMARK_MM).sum()),
+            "landmarks_off_surface": [n for n, d in zip(lms, l2) if d > LANDMARK_MM],
+            "instrument_time_s": round(t_inst, 1),
+            "lower_bound_s": round(t_bound, 1),
+            "ratio_to_lower_bound": round(t_inst / t_bound, 3),
+            "passes_registered": sorted(regs),
+        },
+    }
+
+
+def main(argv=None) -> int:
+    """Scan (or read) the two-pass folder and print the figures, the JSON last."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", action="store_true", help="print the JSON summary last (always printed)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--pose-hint", default="face-up-30")
+    ap.add_argument("--folder", default=None, help="measure this two-pass scan folder instead of scanning")
+    ap.add_argument("--out", default=None, help="keep the scan folder here (default: a temp dir)")
+    a = ap.parse_args(argv)
+    sim.register()
+    from instrument.session import scan, sim_url
+    from processing.passes import after_pass
+
+    walls = {}
+    if a.folder:
+        root = Path(a.folder)
+    else:
+        root = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="bench-scan2-")) / "scan"
+        if root.exists():
+            shutil.rmtree(root)
+        t0 = time.monotonic()
+        scan("default", root, port=sim_url(a.seed, "pty"))
+        walls["pass_1_s"] = round(time.monotonic() - t0, 1)
+        t0 = time.monotonic()
+        after_pass(root, 1)
+        walls["guidance_s"] = round(time.monotonic() - t0, 1)
+        t0 = time.monotonic()
+        scan(None, root, next_pass=True, pose_hint=a.pose_hint)
+        walls["pass_2_s"] = round(time.monotonic() - t0, 1)
+        t0 = time.monotonic()
+        after_pass(root, 2)
+        walls["register_merge_s"] = round(time.monotonic() - t0, 1)
+    res = measure(root)
+    res["wall_s"] = walls
+    res["folder"] = str(root)
+    res["seed"] = a.seed
+    print(json.dumps(res))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
