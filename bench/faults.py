@@ -14,6 +14,11 @@
    a measurement retried without moving, e.g. after a lost reply, sees new noise, as a real
    device would.) identical_positions: positions whose record equals the reference's.
 
+`--two-pass POSE`: then the skull is re-mounted near POSE and a second pass (config/scan-face.json) is scanned
+into both folders the same way (`digibot scan --resume DIR --next-pass --pose-hint POSE`, killed and
+resumed); `two_pass` compares the passes 2 (wrong, missing points; against the truth of the skull where the
+simulator put it) and says whether the faulted scan's pass 2 registered.
+
 faults_injected: lines of DIR/sim_faults.log (the simulator logs each fault as it strikes).
 faults_recovered: injected faults minus those that ended a session (an abort); a kill -9 is not a
 fault of the device. wrong_points: faulted points more than 0.5 mm from the reference's point at
@@ -63,12 +68,12 @@ def compare(ref: Path, other: Path, tol_mm: float = 0.5):
             "reference_points": sum(p.status == "ok" for p in a.values())}
 
 
-def wrong_vs_truth(folder: Path, tol_mm: float = 0.5):
+def wrong_vs_truth(folder: Path, tol_mm: float = 0.5, mesh=None):
     """Points where the simulator's ray tracer sees no spot, or more than tol_mm from the true spot:
-    made-up or misplaced points, whatever the reference scan's noise did."""
+    made-up or misplaced points, whatever the reference scan's noise did (`mesh`: the skull as placed)."""
     from sim.truth import Truth
 
-    truth = Truth()
+    truth = Truth(mesh=mesh)
     bad = []
     for r in ScanFolder.open(folder).levels():
         ok = [p for p in r.points if p.status == "ok"]
@@ -81,6 +86,58 @@ def wrong_vs_truth(folder: Path, tol_mm: float = 0.5):
     return bad
 
 
+def killed_sessions(first: list[str], resume: list[str], manifest: Path, root: Path, rng, a, tag: str = ""):
+    """Run `first`, kill it (-9) at seeded moments `a.kills` times, `resume` until `manifest` says complete."""
+    sessions = []
+    for i in range(a.kills + 1):
+        cmd = first if i == 0 else resume
+        with open(root / f"session{tag}_{i}.log", "w") as log:
+            p = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+            kill_at = float(rng.uniform(*a.kill_after)) if i < a.kills else None
+            try:
+                rc = p.wait(timeout=kill_at if kill_at is not None else 1800)
+                killed = False
+            except subprocess.TimeoutExpired:
+                p.send_signal(signal.SIGKILL)
+                rc = p.wait()
+                killed = True
+        m = json.loads(manifest.read_text()) if manifest.is_file() else {"state": "none", "levels_done": []}
+        sessions.append({"session": i, "killed_after_s": round(kill_at, 1) if killed else None, "rc": rc,
+                         "state_after": m["state"], "levels_done": len(m["levels_done"])})
+        if not killed and m["state"] == "complete":
+            break
+    # a scan that ended before all kills were spent, or an abort: resume until complete
+    extra = 0
+    while json.loads(manifest.read_text())["state"] != "complete" and extra < 5:
+        extra += 1
+        rc = subprocess.run(resume, capture_output=True).returncode
+        sessions.append({"session": len(sessions), "killed_after_s": None, "rc": rc,
+                         "state_after": json.loads(manifest.read_text())["state"]})
+    return sessions
+
+
+def second_pass(root: Path, out: Path, base: list[str], rng, a) -> dict:
+    """Pass 2 near a.two_pass: fault-free into the reference, faulted and killed into `out`; compared."""
+    from sim.device import default_mesh
+    from sim.placement import placement
+
+    scan(None, root / "reference", next_pass=True, pose_hint=a.two_pass)
+    p2 = out / "pass_02"
+    first = base + ["--resume", str(out), "--next-pass", "--pose-hint", a.two_pass]
+    sessions = killed_sessions(first, base + ["--resume", str(out)], p2 / "manifest.json", root, rng, a, "_pass2")
+    cmp = compare(root / "reference" / "pass_02", p2)
+    mesh = default_mesh().copy()
+    mesh.apply_transform(placement(mesh.vertices, a.two_pass, a.seed))
+    bad = wrong_vs_truth(p2, mesh=mesh)
+    reg = json.loads((p2 / "registration.json").read_text()) if (p2 / "registration.json").is_file() else None
+    return {"pose_hint": a.two_pass, "wrong_points": cmp["wrong_points"], "missing_points": cmp["missing_points"],
+            "wrong_points_vs_truth": len(bad), "lost_levels": cmp["lost_levels"],
+            "reference_points": cmp["reference_points"], "faulted_points": ScanFolder.open(p2).manifest.points,
+            "kills": sum(1 for s in sessions if s["killed_after_s"] is not None),
+            "resumes": ScanFolder.open(p2).manifest.resumes, "sessions": sessions,
+            "registered": bool(reg and reg["accepted"]), "registration_rms_mm": reg and reg["rms_mm"]}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true")
@@ -91,6 +148,7 @@ def main(argv=None) -> int:
     ap.add_argument("--kill-after", type=float, nargs=2, default=(6.0, 20.0), metavar=("MIN_S", "MAX_S"),
                     help="wall seconds into a session at which it is killed (seeded uniform)")
     ap.add_argument("--out", default=None)
+    ap.add_argument("--two-pass", default=None, metavar="POSE", help="then a second pass near POSE (face-up-30)")
     a = ap.parse_args(argv)
     sim.register()  # sim:// ports for the scans below
 
@@ -109,34 +167,10 @@ def main(argv=None) -> int:
     out = root / "faulted"
     base = [sys.executable, "-m", "digibot.cli", "scan", "--quiet", "--faults", a.profile]
     rng = np.random.default_rng(a.seed)
-    sessions = []
     t1 = time.monotonic()
-    for i in range(a.kills + 1):
-        cmd = base + (["--config", str(cfg_path), "--seed", str(a.seed), "--out", str(out)] if i == 0
-                      else ["--resume", str(out)])
-        with open(root / f"session_{i}.log", "w") as log:
-            p = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
-            kill_at = float(rng.uniform(*a.kill_after)) if i < a.kills else None
-            try:
-                rc = p.wait(timeout=kill_at if kill_at is not None else 1800)
-                killed = False
-            except subprocess.TimeoutExpired:
-                p.send_signal(signal.SIGKILL)
-                rc = p.wait()
-                killed = True
-        m = json.loads((out / "manifest.json").read_text())
-        sessions.append({"session": i, "killed_after_s": round(kill_at, 1) if killed else None, "rc": rc,
-                         "state_after": m["state"], "levels_done": len(m["levels_done"])})
-        if not killed and m["state"] == "complete":
-            break
+    first = base + ["--config", str(cfg_path), "--seed", str(a.seed), "--out", str(out)]
+    sessions = killed_sessions(first, base + ["--resume", str(out)], out / "manifest.json", root, rng, a)
     faulted_wall = time.monotonic() - t1
-    # a scan that ended before all kills were spent, or an abort: resume until complete
-    extra = 0
-    while json.loads((out / "manifest.json").read_text())["state"] != "complete" and extra < 5:
-        extra += 1
-        rc = subprocess.run(base + ["--resume", str(out)], capture_output=True).returncode
-        sessions.append({"session": len(sessions), "killed_after_s": None, "rc": rc,
-                         "state_after": json.loads((out / "manifest.json").read_text())["state"]})
 
     injected = collections.Counter()
     if (out / "sim_faults.log").exists():
@@ -151,6 +185,7 @@ def main(argv=None) -> int:
     aborts = sum(1 for s in sessions if s["state_after"] == "aborted")
     cmp_f = compare(root / "reference", out)
 
+    two = second_pass(root, out, base, rng, a) if a.two_pass else None
     scan(cfg, root / "noise_floor", seed=a.seed + 1, sim_transport="inproc")
     cmp_n = compare(root / "reference", root / "noise_floor")
 
@@ -175,6 +210,7 @@ def main(argv=None) -> int:
         "overhead_pct": round(100 * (f.manifest.instrument_time_s / ref.instrument_time_s - 1), 2),
         "reference_wall_s": round(ref_wall, 1), "faulted_wall_s": round(faulted_wall, 1),
         "sessions": sessions,
+        "two_pass": two,
         "noise_floor": {"seed": a.seed + 1, "wrong_points": cmp_n["wrong_points"],
                         "missing_points": cmp_n["missing_points"], "max_shift_mm": cmp_n["max_shift_mm"],
                         "note": "a fault-free scan with another seed vs the reference: status flips of marginal "

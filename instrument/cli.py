@@ -135,6 +135,8 @@ def main(argv: list[str] | None = None) -> int:
             bar.close()
     if s.note:
         print(s.note)
+        if s.pass_index > 1 and not (s.folder / "registration.json").is_file():
+            return _after_pass(out, s.pass_index)  # killed after the pass, before its registration
         return 0
     print(s.line())
     if s.faults:
