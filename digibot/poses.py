@@ -20,8 +20,8 @@ POSES: dict[str, tuple[str, float, str]] = {
     "face-up-30": ("y", -30.0, "tilted back 30° on the mount: the face looks up, under the orbits and nose seen"),
     "face-down-30": ("y", 30.0, "tilted forward 30°: the face looks down, the orbit roofs seen"),
     "upside-down": ("x", 180.0, "turned over onto the vertex: the sensor sees the other flank of every ridge"),
-    "left-side": ("x", -90.0, "lying on its right side: the skull's left faces up"),
-    "right-side": ("x", 90.0, "lying on its left side: the skull's right faces up"),
+    "left-side": ("x", 90.0, "lying on its right side: the skull's left faces up"),
+    "right-side": ("x", -90.0, "lying on its left side: the skull's right faces up"),
 }
 
 
@@ -63,3 +63,11 @@ def angle_between_deg(r1: np.ndarray, r2: np.ndarray) -> float:
     """The angle (deg) of the rotation taking `r1` to `r2` (both (3, 3))."""
     c = (np.trace(np.asarray(r1).T @ np.asarray(r2)) - 1) / 2
     return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+def poses_markdown() -> str:
+    """POSES as the markdown table docs/scan.md carries (tests keep the two equal)."""
+    rows = ["| pose | rotation | what the technician does |", "|---|---|---|"]
+    for name, (axis, deg, what) in POSES.items():
+        rows.append(f"| `{name}` | {deg:g}° about {axis} | {what} |")
+    return "\n".join(rows)

@@ -25,3 +25,11 @@ def test_every_command_of_the_table_is_served_by_the_simulator_and_parsed_by_the
                                                .replace("?", "_q").lower())}
     assert handlers == set(COMMANDS)
     assert all(callable(c.parse) for c in COMMANDS.values())
+
+
+def test_scan_doc_has_the_current_pose_table():
+    from digibot.poses import poses_markdown
+
+    doc = (paths.ROOT / "docs" / "scan.md").read_text()
+    block = doc.split("<!-- poses:begin -->")[1].split("<!-- poses:end -->")[0].strip()
+    assert block == poses_markdown()
