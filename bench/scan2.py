@@ -1,7 +1,8 @@
-"""Benchmark: the embedded skull scanned in two passes (upright, then re-mounted face-up), registered and merged.
+"""Benchmark: the embedded skull scanned in passes (upright, then re-mounted face-up, ...), registered and merged.
 
     .venv/bin/python bench/scan2.py --json                 # scans both passes through the pty (~2-3 min)
-    .venv/bin/python bench/scan2.py --json --folder DIR    # measure a two-pass scan folder already made
+    .venv/bin/python bench/scan2.py --json --folder DIR    # measure a multi-pass scan folder already made
+    .venv/bin/python bench/scan2.py --json --pose-hint face-up-30 upside-down   # three passes
 
 The bench knows the truth the software never sees: the embedded mesh and where the simulator put the
 skull for pass 2 (sim/placement.py with the folder's seed and pose hint). Figures (all mm unless named):
@@ -93,7 +94,7 @@ def pass_lower_bound(inst, folder, mesh) -> float:
 def measure(root: Path) -> dict:
     """The figures of the two-pass scan folder `root` (module docstring)."""
     from fitting.landmarks import embedded_skull_landmarks
-    from instrument.store import ScanFolder, pass_dir
+    from instrument.store import ScanFolder, pass_dir, pass_indices
     from processing import passes
     from processing.passes import PassRegistration
     from digibot.schemas import load_json
@@ -118,20 +119,20 @@ def measure(root: Path) -> dict:
 
     f1 = ScanFolder.open(root)
     t_inst, t_bound = f1.manifest.instrument_time_s, pass_lower_bound(inst, root, truth)
-    reg_err, reg_rms = None, None
-    f2 = ScanFolder.open(pass_dir(root, 2))
-    T = placement(truth.vertices, f2.manifest.pose_hint, f2.manifest.seed or 0)
-    posed = truth.copy()
-    posed.apply_transform(T)
-    t_inst += f2.manifest.instrument_time_s
-    t_bound += pass_lower_bound(inst, pass_dir(root, 2), posed)
-    rp = pass_dir(root, 2) / passes.REGISTRATION
-    if rp.is_file():
-        rec = load_json(PassRegistration, rp)
-        R, t = np.array(rec.rotation), np.array(rec.translation_mm)
-        est = posed.vertices @ R.T + t
-        reg_err = float(np.sqrt(np.mean(np.sum((est - truth.vertices) ** 2, axis=1))))
-        reg_rms = rec.rms_mm
+    errs, rmss = {}, {}
+    for k in pass_indices(root)[1:]:
+        fk = ScanFolder.open(pass_dir(root, k))
+        T = placement(truth.vertices, fk.manifest.pose_hint, fk.manifest.seed or 0)
+        posed = truth.copy()
+        posed.apply_transform(T)
+        t_inst += fk.manifest.instrument_time_s
+        t_bound += pass_lower_bound(inst, pass_dir(root, k), posed)
+        rp = pass_dir(root, k) / passes.REGISTRATION
+        if rp.is_file():
+            rec = load_json(PassRegistration, rp)
+            est = posed.vertices @ np.array(rec.rotation).T + np.array(rec.translation_mm)
+            errs[k] = round(float(np.sqrt(np.mean(np.sum((est - truth.vertices) ** 2, axis=1)))), 4)
+            rmss[k] = rec.rms_mm
     return {
         "coverage": round(float((d1 <= COVER_MM).mean()), 4),
         "coverage_definition": {"region": FACE_REGION, "samples": N_SAMPLES, "face_samples": int(len(face)),
@@ -140,8 +141,11 @@ def measure(root: Path) -> dict:
         "landmarks": len(lms),
         "two_pass": {
             "coverage": round(float((d2 <= COVER_MM).mean()), 4),
-            "registration_rms_mm": reg_rms,
-            "registration_error_mm": None if reg_err is None else round(reg_err, 4),
+            "registration_rms_mm": max(rmss.values()) if rmss else None,
+            "registration_error_mm": max(errs.values()) if errs else None,
+            "per_pass": {str(k): {"pose_hint": ScanFolder.open(pass_dir(root, k)).manifest.pose_hint,
+                                  "registration_rms_mm": rmss.get(k), "registration_error_mm": errs.get(k)}
+                         for k in pass_indices(root)[1:]},
             "merged_mean_mm": round(float(dm.mean()), 4),
             "merged_hausdorff_mm": round(float(dm.max()), 3),
             "filled_area_mm2": round(merged.filled_area_mm2, 1),
@@ -160,7 +164,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print the JSON summary last (always printed)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--pose-hint", default="face-up-30")
+    ap.add_argument("--pose-hint", nargs="+", default=["face-up-30"], help="the later passes' poses, in order")
     ap.add_argument("--folder", default=None, help="measure this two-pass scan folder instead of scanning")
     ap.add_argument("--out", default=None, help="keep the scan folder here (default: a temp dir)")
     a = ap.parse_args(argv)
@@ -181,12 +185,13 @@ def main(argv=None) -> int:
         t0 = time.monotonic()
         after_pass(root, 1)
         walls["guidance_s"] = round(time.monotonic() - t0, 1)
-        t0 = time.monotonic()
-        scan(None, root, next_pass=True, pose_hint=a.pose_hint)
-        walls["pass_2_s"] = round(time.monotonic() - t0, 1)
-        t0 = time.monotonic()
-        after_pass(root, 2)
-        walls["register_merge_s"] = round(time.monotonic() - t0, 1)
+        for k, pose in enumerate(a.pose_hint, 2):
+            t0 = time.monotonic()
+            scan(None, root, next_pass=True, pose_hint=pose)
+            walls[f"pass_{k}_s"] = round(time.monotonic() - t0, 1)
+            t0 = time.monotonic()
+            after_pass(root, k)
+            walls[f"register_merge_{k}_s"] = round(time.monotonic() - t0, 1)
     res = measure(root)
     res["wall_s"] = walls
     res["folder"] = str(root)
