@@ -52,8 +52,9 @@ def longest_edge_mm(mesh: trimesh.Trimesh) -> np.ndarray:
 
 def _dist(mesh: trimesh.Trimesh, pts: np.ndarray) -> np.ndarray:
     """(n,) distance (mm) from each point to `mesh`, as the overlap test needs it: to the tangent plane of the
-    nearest vertex when that vertex is within LATERAL_MM (the mesh's spacing), else infinite. Within a
-    fraction of a mm of the exact closest-point distance on a smooth scan, at a tenth of its cost."""
+    nearest vertex when that vertex is within LATERAL_MM (the mesh's spacing), else infinite; exact (closest
+    point) where the nearest vertex is on the mesh's boundary, since beyond a hole's edge the tangent plane
+    runs on over surface that is not there. A tenth of the cost of closest points everywhere."""
     if len(mesh.faces) == 0 or len(pts) == 0:
         return np.full(len(pts), np.inf)
     from scipy.spatial import cKDTree
@@ -63,6 +64,13 @@ def _dist(mesh: trimesh.Trimesh, pts: np.ndarray) -> np.ndarray:
     ok = np.isfinite(d)
     n = mesh.vertex_normals[j[ok]]
     out[ok] = np.abs(np.einsum("ij,ij->i", pts[ok] - mesh.vertices[j[ok]], n))
+    u, cnt = np.unique(mesh.edges_sorted, axis=0, return_counts=True)
+    edge = np.zeros(len(mesh.vertices), bool)
+    edge[u[cnt == 1].ravel()] = True
+    check = np.flatnonzero(ok & (out <= OVERLAP_MM))
+    check = check[edge[j[check]]]
+    if len(check):
+        out[check] = trimesh.proximity.closest_point(mesh, pts[check])[1]
     return out
 
 
