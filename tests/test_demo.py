@@ -67,3 +67,13 @@ def test_no_depth_overrides_say_so():
     from fitting.tissue import GENERIC_SD_MM, generic_depth
 
     assert over[0].sd_mm == GENERIC_SD_MM > 0 and over[0].depth_mm == generic_depth(absent, table).depth_mm > 0
+
+
+def test_demo_config_scans_a_second_pass_in_a_known_pose_and_config():
+    from digibot import poses
+    from instrument.scan_config import ScanConfig
+
+    cfg = load_json(demo.DemoConfig, demo.DEMO_CONFIG)
+    assert cfg.next_pass_pose in poses.names() and cfg.next_pass_pose != poses.FIRST_POSE
+    face = ScanConfig.load(cfg.next_pass_config)
+    assert face.masks and face.stop_after_empty_levels > 0  # the face only, up to the top of the skull
