@@ -90,7 +90,7 @@ def killed_sessions(first: list[str], resume: list[str], manifest: Path, root: P
     """Run `first`, kill it (-9) at seeded moments `a.kills` times, `resume` until `manifest` says complete."""
     sessions = []
     for i in range(a.kills + 1):
-        cmd = first if i == 0 else resume
+        cmd = first if not manifest.is_file() else resume  # killed before its folder existed: start again
         with open(root / f"session{tag}_{i}.log", "w") as log:
             p = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
             kill_at = float(rng.uniform(*a.kill_after)) if i < a.kills else None
@@ -108,9 +108,9 @@ def killed_sessions(first: list[str], resume: list[str], manifest: Path, root: P
             break
     # a scan that ended before all kills were spent, or an abort: resume until complete
     extra = 0
-    while json.loads(manifest.read_text())["state"] != "complete" and extra < 5:
+    while (not manifest.is_file() or json.loads(manifest.read_text())["state"] != "complete") and extra < 5:
         extra += 1
-        rc = subprocess.run(resume, capture_output=True).returncode
+        rc = subprocess.run(resume if manifest.is_file() else first, capture_output=True).returncode
         sessions.append({"session": len(sessions), "killed_after_s": None, "rc": rc,
                          "state_after": json.loads(manifest.read_text())["state"]})
     return sessions
