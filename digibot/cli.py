@@ -15,6 +15,7 @@ COMMANDS = {
     "case": ("cases.cli", "make a case folder: case new --photo P --skull M [--face-landmarks F] --out DIR"),
     "fit": ("fitting.cli", "fit the skull to the face: CASE.json --out FIT.json"),
     "compare": ("matching.cli", "score one skull against candidate photographs: SKULL_CASE PHOTO_CASE..."),
+    "screen": ("screening.cli", "screen skulls against a photo set on Dask into a database: SKULL... --photos DIR"),
     "synth": ("synth.cli", "render a synthetic photograph with known truth into a case"),
     "render": ("render.cli", "render the superimposition: CASE.json FIT.json --out DIR"),
     "demo": ("digibot.demo", "the whole pipeline on the embedded skull: scan, mesh, photo, fit, render, report"),

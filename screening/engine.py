@@ -1,0 +1,201 @@
+"""Running comparisons: batches of `matching.compare.compare_pair`, in-process or on a Dask cluster.
+
+A batch is a list of (comparison key, skull key, photo key); the skull records, the photo records and
+the model (its depth table and calibration) go to the workers once (Dask's scatter, broadcast), so a
+task carries ~100 bytes per comparison. Each batch comes back as rows of the `comparisons` table, which
+the caller writes in one transaction. A comparison that raises is a failed row with its error.
+Dask's own retries rerun the batch of a worker that died (its nanny starts a new one); a batch whose
+scattered inputs were lost with it is resubmitted with freshly scattered inputs.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import socket
+import sys
+from dataclasses import dataclass
+from typing import Iterator
+
+import numpy as np
+
+from screening import db
+
+Batch = list[tuple[str, str, str]]  # (comparison key, skull key, photo key)
+
+
+class Recording:
+    """A model that records the last fit it made (the camera of compare_pair's comparison); all else is
+    the wrapped model's. fit's arguments: B (n, 3) bone landmarks, normals (n, 3), names, uv (n, 2) px,
+    size (w, h) px, focal prior."""
+
+    def __init__(self, model):
+        """Wrap `model` (the object compare_pair takes)."""
+        self.inner = model
+        self.last = None
+
+    def __getattr__(self, name):
+        """Everything but `fit` is the wrapped model's (prior, calibration, model_id, …)."""
+        return getattr(self.inner, name)
+
+    def fit(self, *args, **kwargs):
+        """The wrapped model's fit, remembered with its inputs."""
+        self.last = None
+        f = self.inner.fit(*args, **kwargs)
+        self.last = (f, args)
+        return f
+
+
+def default_model(calibration_path=None):
+    """The model of `digibot compare` with its defaults: today's fit, the default calibration when present."""
+    from matching.calibration import DEFAULT_PATH, CalibrationModel
+    from matching.compare import TodayModel
+
+    path = calibration_path or (DEFAULT_PATH if DEFAULT_PATH.exists() else None)
+    return TodayModel(calibration=CalibrationModel.load(path) if path else None)
+
+
+def camera_of(fit) -> dict:
+    """The 7 camera parameters of a fit: rotation vector (deg), translation (mm), focal length (px)."""
+    from scipy.spatial.transform import Rotation
+
+    r = Rotation.from_matrix(np.asarray(fit.R, float)).as_rotvec(degrees=True)
+    t = np.asarray(fit.t, float).ravel()
+    vals = [*r.tolist(), *t.tolist(), float(fit.focal_px)]
+    return {k: (v if math.isfinite(v) else None) for k, v in zip(db.CAMERA, vals)}
+
+
+def _worker_name() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def row_of(key: str, skull_key: str, photo_key: str, res, fit, model_id: str, options_key: str) -> dict:
+    """The `comparisons` row of one ComparisonResult (res) and the fit behind it (None: no fit)."""
+    cam = camera_of(fit) if fit is not None else dict.fromkeys(db.CAMERA)
+    lo, hi = res.log10_lr_ci95 or (None, None)
+    return {"key": key, "skull_key": skull_key, "photo_key": photo_key, "model_id": model_id,
+            "options_key": options_key, "skull_id": res.skull_id, "photo_id": res.photo_id,
+            "status": "ok" if res.assessable else "not_assessable", "error": None, **cam,
+            "rms_px": res.rms_px, "n_pairs": len(res.pairs), "scores": json.dumps(res.scores),
+            "log10_lr": res.log10_lr, "log10_lr_lo": lo, "log10_lr_hi": hi,
+            "verbal": json.dumps(res.verbal) if res.verbal else None, "warnings": json.dumps(res.reasons),
+            "time_ms": res.time_ms, "worker": _worker_name(), "stored_at": None}
+
+
+def failed_row(key, skull_key, photo_key, skull_id, photo_id, error, model_id, options_key, ms=0.0) -> dict:
+    """The `comparisons` row of a comparison that could not be made (bad photo, an exception)."""
+    return {"key": key, "skull_key": skull_key, "photo_key": photo_key, "model_id": model_id,
+            "options_key": options_key, "skull_id": skull_id, "photo_id": photo_id, "status": "failed",
+            "error": error, **dict.fromkeys(db.CAMERA), "rms_px": None, "n_pairs": None, "scores": None,
+            "log10_lr": None, "log10_lr_lo": None, "log10_lr_hi": None, "verbal": None, "warnings": "[]",
+            "time_ms": ms, "worker": _worker_name(), "stored_at": None}
+
+
+def compare_batch(skulls: dict, photos: dict, model, batch: Batch, model_id: str, options_key: str) -> list[dict]:
+    """Rows of one batch: compare_pair(skull, photo, model) per (key, skull key, photo key)."""
+    import time
+
+    from matching.compare import compare_pair
+
+    rec = Recording(model)
+    out = []
+    for key, sk, pk in batch:
+        skull, photo = skulls[sk], photos[pk]
+        t0 = time.perf_counter()
+        try:
+            res = compare_pair(skull, photo, rec)
+        except Exception as e:  # one comparison's failure is recorded; the batch goes on
+            msg = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
+            out.append(failed_row(key, sk, pk, skull.skull_id, photo.photo_id, msg, model_id, options_key,
+                                  (time.perf_counter() - t0) * 1e3))
+            continue
+        fit = rec.last[0] if rec.last is not None and res.rms_px is not None else None
+        out.append(row_of(key, sk, pk, res, fit, model_id, options_key))
+    return out
+
+
+@dataclass
+class Plain:
+    """In-process execution, one batch after another (the bench's plain loop; `--workers 0`)."""
+
+    skulls: dict
+    photos: dict
+    model: object
+    model_id: str
+    options_key: str
+
+    def run(self, batches: list[Batch]) -> Iterator[list[dict]]:
+        """Rows of each batch, in order."""
+        for b in batches:
+            yield compare_batch(self.skulls, self.photos, self.model, b, self.model_id, self.options_key)
+
+    def close(self) -> None:
+        """Nothing to stop."""
+
+
+class Dask:
+    """A Dask cluster: a LocalCluster of `workers` single-threaded worker processes started (and stopped by
+    close) here, or the existing cluster at `scheduler` (tcp://HOST:PORT)."""
+
+    RESUBMITS = 3
+
+    def __init__(self, skulls, photos, model, model_id, options_key, workers=None, scheduler=None, log=sys.stderr):
+        """Start or connect, then scatter the records and the model to every worker."""
+        from distributed import Client, LocalCluster
+
+        self.cluster = None
+        if scheduler:
+            self.client = Client(scheduler, timeout="20s")
+        else:
+            n = workers or os.cpu_count() or 1
+            self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                        dashboard_address=":0" if _has_bokeh() else None, silence_logs=40)
+            self.client = Client(self.cluster)
+        link = self.client.dashboard_link if _has_bokeh() else None
+        print(f"dask: {len(self.client.scheduler_info()['workers'])} workers at {self.client.scheduler.address}; "
+              f"dashboard {link or 'not available (install bokeh>=3.1 for it)'}", file=log)
+        self.inputs = (skulls, photos, model)
+        self.model_id, self.options_key = model_id, options_key
+        self._scatter()
+
+    def _scatter(self):
+        self.remote = [self.client.scatter([x], broadcast=True)[0] for x in self.inputs]
+
+    def _submit(self, batch):
+        return self.client.submit(compare_batch, *self.remote, batch, self.model_id, self.options_key, pure=False)
+
+    def run(self, batches: list[Batch]) -> Iterator[list[dict]]:
+        """Rows of each batch as it completes; a batch that failed on the cluster is resubmitted."""
+        from distributed import as_completed
+
+        tries = {}
+        futs = {self._submit(b): i for i, b in enumerate(batches)}
+        ac = as_completed(list(futs))
+        for f in ac:
+            i = futs.pop(f)
+            try:
+                rows = f.result()
+            except Exception as e:  # a lost worker's batch (KilledWorker, lost scattered data)
+                tries[i] = tries.get(i, 0) + 1
+                if tries[i] > self.RESUBMITS:
+                    raise RuntimeError(f"batch {i} failed {tries[i]} times on the cluster: {e}") from None
+                self._scatter()
+                g = self._submit(batches[i])
+                futs[g] = i
+                ac.add(g)
+                continue
+            f.release()
+            yield rows
+
+    def close(self) -> None:
+        """Disconnect; stop the LocalCluster this object started."""
+        self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+
+
+def _has_bokeh() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("bokeh") is not None
+
