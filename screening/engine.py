@@ -149,7 +149,7 @@ class Dask:
         else:
             n = workers or os.cpu_count() or 1
             self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                        dashboard_address=":0" if _has_bokeh() else None, silence_logs=40)
+                                        dashboard_address=":0", silence_logs=40)
             self.client = Client(self.cluster)
         link = self.client.dashboard_link if _has_bokeh() else None
         print(f"dask: {len(self.client.scheduler_info()['workers'])} workers at {self.client.scheduler.address}; "

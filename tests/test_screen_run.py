@@ -8,7 +8,7 @@ import pytest
 import sqlalchemy as sa
 
 import screen_helpers as H
-from matching.compare import compare_pair
+from matching.compare import TodayModel, compare_pair
 from screening import db, engine, photos
 from screening.run import screen
 
@@ -20,6 +20,13 @@ def inputs(tmp_path_factory):
     H.write_photos(d / "photos", recs)
     skulls = [(photos.read_skull(p), str(p)) for p in H.write_skulls(d / "skulls")]
     return d, recs, skulls, engine.default_model()
+
+
+@pytest.fixture(scope="module")
+def quick(inputs):
+    """The default model with the two-pass fit (~10x faster): for tests about storage, not about scores."""
+    m = inputs[3]
+    return TodayModel(table=m.table, calibration=m.calibration, focal="free")
 
 
 def _rows(eng):
@@ -58,8 +65,9 @@ def test_stored_rows_are_compare_pairs_and_a_rerun_adds_nothing(inputs, tmp_path
     assert dup == 0
 
 
-def test_bad_photos_are_failed_rows_and_the_rest_go_on(inputs, tmp_path):
-    d, recs, skulls, model = inputs
+def test_bad_photos_are_failed_rows_and_the_rest_go_on(inputs, quick, tmp_path):
+    d, recs, skulls, _ = inputs
+    model = quick
     folder = tmp_path / "photos"
     H.write_photos(folder, recs[:2])
     (folder / "corrupt.json").write_text('{"photo_id": "x", "width_px": 3000, "height_px": ')
@@ -80,8 +88,9 @@ def test_bad_photos_are_failed_rows_and_the_rest_go_on(inputs, tmp_path):
     assert {r["error"] for r in failed} == set(errors.values())
 
 
-def test_an_interrupted_run_keeps_its_batches_and_the_rerun_does_the_rest(inputs, tmp_path, monkeypatch):
-    d, recs, skulls, model = inputs
+def test_an_interrupted_run_keeps_its_batches_and_the_rerun_does_the_rest(inputs, quick, tmp_path, monkeypatch):
+    d, recs, skulls, _ = inputs
+    model = quick
     eng = db.open_db(str(tmp_path / "r.sqlite"))
     rows = photos.read_photo_dir(d / "photos")
     real = engine.Plain.run

@@ -1,0 +1,72 @@
+"""A screen on a real two-worker LocalCluster started and stopped by the screen: the same rows as
+in-process, and a worker SIGKILLed mid-run is replaced by its nanny, its batch rerun, nothing lost or
+duplicated; no worker outlives the run."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+
+import psutil
+import pytest
+import sqlalchemy as sa
+
+import screen_helpers as H
+from matching.compare import TodayModel
+from screening import db, engine, photos, run
+from screening.run import screen
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory):
+    d = tmp_path_factory.mktemp("screen")
+    H.write_photos(d / "photos", H.photo_records(3, 2))
+    skulls = [(photos.read_skull(p), str(p)) for p in H.write_skulls(d / "skulls")]
+    cal = engine.default_model().calibration
+    return photos.read_photo_dir(d / "photos"), skulls, TodayModel(calibration=cal, focal="free")
+
+
+def _table(eng):
+    with eng.connect() as c:
+        return {r.key: (json.loads(r.scores), r.log10_lr, r.rx_deg, r.status)
+                for r in c.execute(sa.select(db.COMPARISONS))}
+
+
+def _workers():
+    """This process's spawned children (the LocalCluster's worker processes; not multiprocessing's tracker)."""
+    out = set()
+    for p in psutil.Process().children(recursive=True):
+        try:
+            if "spawn_main" in " ".join(p.cmdline()):
+                out.add(p.pid)
+        except psutil.NoSuchProcess:
+            pass
+    return out
+
+
+def test_two_workers_store_what_one_process_stores_through_a_killed_worker(inputs, tmp_path, monkeypatch):
+    rows, skulls, model = inputs
+    plain, dask = db.open_db(str(tmp_path / "p.sqlite")), db.open_db(str(tmp_path / "d.sqlite"))
+    screen(plain, skulls, rows, model, workers=0, progress=False)
+    before = _workers()
+    seen = {}
+    real = run.Progress.update
+
+    def kill_one_worker_once(self, n):
+        if not seen:  # after the first batch is stored: SIGKILL a worker, no cleanup
+            seen["started"] = _workers() - before
+            os.kill(min(seen["started"]), signal.SIGKILL)
+        real(self, n)
+
+    monkeypatch.setattr(run.Progress, "update", kill_one_worker_once)
+    s = screen(dask, skulls, rows, model, workers=2, batch_size=2)
+    assert s.workers == 2 and s.computed == s.comparisons == len(rows) * len(skulls)
+    assert _table(dask) == _table(plain)  # every comparison once, the same numbers
+    with dask.connect() as c:
+        assert c.execute(sa.select(sa.func.count()).select_from(db.COMPARISONS)).scalar() == s.comparisons
+    assert len(seen["started"]) >= 2
+    deadline = time.monotonic() + 10
+    while _workers() - before and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not _workers() - before  # the cluster the screen started is gone with it
