@@ -20,8 +20,11 @@ PROG = "digibot screen"
 
 
 def _common(ap):
+    ap.add_argument("--fit", dest="fit_mode", choices=["profile", "free"], default="profile",
+                    help="today's fit as digibot compare runs it (free: its two-pass core, ~10x faster)")
     ap.add_argument("--calibration", default=None,
-                    help="calibration JSON (default: config/match_calibration.json when present)")
+                    help="calibration JSON (default: config/match_calibration.json when present; "
+                    "'none': no LR, ranked by the residual, which is no better than chance)")
 
 
 def _import(argv) -> int:
@@ -68,7 +71,7 @@ def _report(argv) -> int:
         return 2
     try:
         eng = db.open_db(a.db)
-        model = default_model(a.calibration)
+        model = default_model(a.calibration, a.fit_mode)
     except (ValueError, FileNotFoundError) as e:
         print(f"{PROG} report: {e}", file=sys.stderr)
         return 2
@@ -113,7 +116,7 @@ def _screen(argv) -> int:
         return bad("give the photo set: --photos DIR, or --db URL of a database filled by `screen import`")
     try:
         eng = db.open_db(a.db or _default_db(a.out))
-        model = default_model(a.calibration)
+        model = default_model(a.calibration, a.fit_mode)
         rows = photos.read_photo_dir(a.photos) if a.photos else _db_photos(eng)
         if not rows:
             raise ValueError(f"--db {a.db}: its photos table is empty (fill it with `digibot screen import`)")

@@ -46,13 +46,16 @@ class Recording:
         return f
 
 
-def default_model(calibration_path=None):
-    """The model of `digibot compare` with its defaults: today's fit, the default calibration when present."""
+def default_model(calibration_path=None, fit: str = "profile"):
+    """The model of `digibot compare` with its defaults: today's fit, the default calibration when present
+    ("none": no calibration, so no LR); fit 'free' is compare's `--fit free` (two passes, ~10x faster)."""
     from matching.calibration import DEFAULT_PATH, CalibrationModel
     from matching.compare import TodayModel
 
+    if calibration_path == "none":
+        return TodayModel(calibration=None, focal=fit)
     path = calibration_path or (DEFAULT_PATH if DEFAULT_PATH.exists() else None)
-    return TodayModel(calibration=CalibrationModel.load(path) if path else None)
+    return TodayModel(calibration=CalibrationModel.load(path) if path else None, focal=fit)
 
 
 def camera_of(fit) -> dict:
