@@ -8,7 +8,8 @@ import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PRODUCT = ("digibot", "instrument", "sim", "processing", "fitting", "cases", "render", "synth", "matching")
+PRODUCT = ("digibot", "instrument", "sim", "processing", "fitting", "cases", "render", "synth", "matching",
+           "screening")
 FOLDERS = PRODUCT + ("tools", "bench", "tests", "config", "docs", "data")
 PATH = re.compile(r"(?<![\w./-])((?:%s)/[A-Za-z0-9_./-]*\.(?:py|json|md))\b" % "|".join(FOLDERS))
 MODULE = re.compile(r"(?<![\w./-])(%s)\.([a-z_]+)" % "|".join(PRODUCT))
