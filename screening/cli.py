@@ -11,6 +11,7 @@ the message names the file and field). Stored results are never lost: a rerun co
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from pathlib import Path
 
@@ -112,6 +113,8 @@ def _screen(argv) -> int:
 
     if a.batch < 1 or a.top < 0 or (a.workers is not None and a.workers < 0):
         return bad("--batch must be >= 1, --top and --workers >= 0")
+    if a.scheduler is not None and not re.fullmatch(r"[a-z]+://[^\s:/]+:\d+", a.scheduler):
+        return bad(f"--scheduler {a.scheduler}: expected tcp://HOST:PORT (what `dask scheduler` prints)")
     if a.photos is None and a.db is None:
         return bad("give the photo set: --photos DIR, or --db URL of a database filled by `screen import`")
     try:

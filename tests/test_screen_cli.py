@@ -19,7 +19,7 @@ from test_badinput_common import write_case_folder
 def inputs(tmp_path_factory):
     d = tmp_path_factory.mktemp("screen")
     H.write_photos(d / "photos", H.photo_records(2, 2))
-    case = write_case_folder(tmp_path_factory.mktemp("case"), 3000, 4000, seed=3)
+    case = write_case_folder(tmp_path_factory.mktemp("case"), 600, 800, seed=3)
     (d / "photos" / "zz-case.json").write_text((case / "case.json").read_text())  # a case's photo half
     missing = tmp_path_factory.mktemp("nomesh")
     write_case_folder(missing, 300, 400, seed=4)
@@ -91,6 +91,7 @@ def test_a_skull_whose_mesh_is_missing_is_skipped_and_the_rest_screened(inputs, 
     (["--db", "sqlite:///DB", "--out", "OUT"], "its photos table is empty"),
     (["--photos", "PHOTOS", "--out", "OUT", "--batch", "0"], "--batch must be >= 1"),
     (["--photos", "PHOTOS", "--out", "OUT", "--db", "oracle://x"], "scheme 'oracle' is not supported"),
+    (["--photos", "PHOTOS", "--out", "OUT", "--scheduler", "localhost"], "--scheduler localhost: expected tcp://"),
 ])
 def test_bad_arguments_are_one_line_and_exit_2(inputs, tmp_path, capsys, args, needle):
     d, skulls, _, _ = inputs
