@@ -36,6 +36,8 @@ class Recording:
 
     def __getattr__(self, name):
         """Everything but `fit` is the wrapped model's (prior, calibration, model_id, …)."""
+        if name == "inner":  # not set yet (a copy being built): no recursion
+            raise AttributeError(name)
         return getattr(self.inner, name)
 
     def fit(self, *args, **kwargs):

@@ -43,3 +43,21 @@ def test_each_part_of_the_comparison_key_counts(i):
     changed[i] = "x"
     assert keys.comparison_key(*parts) != keys.comparison_key(*changed)
     assert len(keys.comparison_key(*parts)) == 64
+
+
+def test_the_recording_model_is_the_wrapped_one_plus_its_last_fit():
+    import copy
+
+    from screening.engine import Recording
+
+    class M:
+        calibration = "cal"
+        model_id = "m" * 64
+
+        def fit(self, *a):
+            return ("fit", a)
+
+    r = Recording(M())
+    assert r.calibration == "cal" and keys.model_id_of(r) == "m" * 64 and r.last is None
+    assert r.fit(1, 2) == ("fit", (1, 2)) and r.last == (("fit", (1, 2)), (1, 2))
+    assert copy.copy(r).inner is r.inner
