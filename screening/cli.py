@@ -93,7 +93,9 @@ def _screen(argv) -> int:
     from screening.report import write_reports
     from screening.run import screen
 
-    ap = argparse.ArgumentParser(prog=PROG, description="Compare skulls with a photo set; results in a database.")
+    ap = argparse.ArgumentParser(prog=PROG, description="Compare skulls with a photo set; results in a database.",
+                                 epilog="also: `digibot screen import PHOTO_DIR --db URL` and `digibot screen report "
+                                        "--db URL --out DIR --top K` (docs/screening.md)")
     ap.add_argument("skulls", nargs="+", metavar="SKULL", help="case files (skull half) or skull record files")
     ap.add_argument("--photos", default=None, help="folder of photo records (else the db's photos table)")
     ap.add_argument("--db", default=None, help="results database (default: sqlite:///OUT/screen.sqlite)")
