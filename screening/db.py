@@ -45,6 +45,7 @@ COMPARISONS = sa.Table(
     sa.Column("options_key", sa.String(64), nullable=False),
     sa.Column("skull_id", sa.Text, nullable=False),
     sa.Column("photo_id", sa.Text, nullable=False),
+    sa.Column("fit_model_id", sa.String(64)),  # the model_id the comparison itself reports, when it does
     sa.Column("status", sa.String(16), nullable=False),  # ok | not_assessable | failed
     sa.Column("error", sa.Text),
     *[sa.Column(c, sa.Float) for c in CAMERA],  # rotation vector (deg), translation (mm), focal (px)

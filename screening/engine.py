@@ -49,15 +49,23 @@ class Recording:
 
 
 def default_model(calibration_path=None, fit: str = "profile"):
-    """The model of `digibot compare` with its defaults: today's fit, the default calibration when present
-    ("none": no calibration, so no LR); fit 'free' is compare's `--fit free` (two passes, ~10x faster)."""
+    """The model of `digibot compare` with its defaults and the default calibration when present ("none": no
+    calibration, so no LR). fit 'free': compare's faster two-pass fit (`--fit free`)."""
+    from matching import compare as C
     from matching.calibration import DEFAULT_PATH, CalibrationModel
-    from matching.compare import TodayModel
 
-    if calibration_path == "none":
-        return TodayModel(calibration=None, focal=fit)
     path = calibration_path or (DEFAULT_PATH if DEFAULT_PATH.exists() else None)
-    return TodayModel(calibration=CalibrationModel.load(path) if path else None, focal=fit)
+    cal = CalibrationModel.load(path) if path and path != "none" else None
+    if hasattr(C, "TodayModel"):
+        return C.TodayModel(calibration=cal, focal=fit)
+    # with the tissue MAP model as compare's default, the two-pass fit is the previous model's
+    return C.MapModel(calibration=cal) if fit == "profile" else C.PreviousModel(calibration=cal, focal="free")
+
+
+def fit_of(last):
+    """The fitting.solve.Fit of a Recording's last fit (a model's fit returns a Fit, or (Fit, TissueFit))."""
+    f = last[0]
+    return f[0] if isinstance(f, tuple) else f
 
 
 def camera_of(fit) -> dict:
@@ -80,6 +88,7 @@ def row_of(key: str, skull_key: str, photo_key: str, res, fit, model_id: str, op
     lo, hi = res.log10_lr_ci95 or (None, None)
     return {"key": key, "skull_key": skull_key, "photo_key": photo_key, "model_id": model_id,
             "options_key": options_key, "skull_id": res.skull_id, "photo_id": res.photo_id,
+            "fit_model_id": getattr(res, "model_id", None),
             "status": "ok" if res.assessable else "not_assessable", "error": None, **cam,
             "rms_px": res.rms_px, "n_pairs": len(res.pairs), "scores": json.dumps(res.scores),
             "log10_lr": res.log10_lr, "log10_lr_lo": lo, "log10_lr_hi": hi,
@@ -90,7 +99,8 @@ def row_of(key: str, skull_key: str, photo_key: str, res, fit, model_id: str, op
 def failed_row(key, skull_key, photo_key, skull_id, photo_id, error, model_id, options_key, ms=0.0) -> dict:
     """The `comparisons` row of a comparison that could not be made (bad photo, an exception)."""
     return {"key": key, "skull_key": skull_key, "photo_key": photo_key, "model_id": model_id,
-            "options_key": options_key, "skull_id": skull_id, "photo_id": photo_id, "status": "failed",
+            "options_key": options_key, "skull_id": skull_id, "photo_id": photo_id, "fit_model_id": None,
+            "status": "failed",
             "error": error, **dict.fromkeys(db.CAMERA), "rms_px": None, "n_pairs": None, "scores": None,
             "log10_lr": None, "log10_lr_lo": None, "log10_lr_hi": None, "verbal": None, "warnings": "[]",
             "time_ms": ms, "worker": _worker_name(), "stored_at": None}
@@ -114,7 +124,7 @@ def compare_batch(skulls: dict, photos: dict, model, batch: Batch, model_id: str
             out.append(failed_row(key, sk, pk, skull.skull_id, photo.photo_id, msg, model_id, options_key,
                                   (time.perf_counter() - t0) * 1e3))
             continue
-        fit = rec.last[0] if rec.last is not None and res.rms_px is not None else None
+        fit = fit_of(rec.last) if rec.last is not None and res.rms_px is not None else None
         out.append(row_of(key, sk, pk, res, fit, model_id, options_key))
     return out
 
@@ -144,7 +154,7 @@ class Dask:
 
     RESUBMITS = 3
 
-    def __init__(self, skulls, photos, model, model_id, options_key, workers=None, scheduler=None, log=sys.stderr):
+    def __init__(self, skulls, photos, model, model_id, options_key, workers=None, scheduler=None, log=None):
         """Start or connect, then scatter the records and the model to every worker."""
         from distributed import Client, LocalCluster
 
@@ -158,7 +168,7 @@ class Dask:
             self.client = Client(self.cluster)
         link = self.client.dashboard_link if _has_bokeh() else None
         print(f"dask: {len(self.client.scheduler_info()['workers'])} workers at {self.client.scheduler.address}; "
-              f"dashboard {link or 'not available (install bokeh>=3.1 for it)'}", file=log)
+              f"dashboard {link or 'not available (install bokeh>=3.1 for it)'}", file=log or sys.stderr)
         self.inputs = (skulls, photos, model)
         self.model_id, self.options_key = model_id, options_key
         self._scatter()

@@ -3,7 +3,7 @@
 A skull's key is the SHA-256 of its record's canonical JSON without `skull_id` and `mesh` (the path as
 recorded); a photo's without `photo_id` and `photo`. So a landmark edit makes a new comparison and a
 rename does not. The model is keyed by its `model_id` (the tissue fit carries one); a model without one
-(matching.compare.TodayModel) by the SHA-256 of its settings and depth table.
+by the SHA-256 of its class, settings and depth table.
 """
 from __future__ import annotations
 
@@ -29,8 +29,11 @@ def photo_key(rec: PhotoRecord) -> str:
 
 
 def model_id_of(model) -> str:
-    """The model's `model_id` when it has one, else the SHA-256 of its class, fit settings and depth table."""
+    """The model's `model_id` when it has one (a method of the landmark names is asked for the model's own
+    table: no names), else the SHA-256 of its class, fit settings and depth table."""
     mid = getattr(model, "model_id", None)
+    if callable(mid):
+        mid = mid([])
     if isinstance(mid, str) and mid:
         return mid
     table = {k: v.model_dump(mode="json") for k, v in sorted((getattr(model, "table", None) or {}).items())}

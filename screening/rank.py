@@ -112,18 +112,23 @@ def full_fit(skull, photo, model, row: dict):
 
     from fitting.fit_case import to_result
     from matching.compare import compare_pair, pairs_of
-    from screening.engine import Recording
+    from screening.engine import Recording, fit_of
 
     rec = Recording(model)
     res = compare_pair(skull, photo, rec)
     if rec.last is None or json.loads(json.dumps(res.scores)) != row["scores"]:
         return None
-    fit, (B, N, names, uv, *_rest) = rec.last
-    mu, _ = model.prior(names)
+    f, args = rec.last
+    fit = fit_of(rec.last)
+    if len(args) == 3:  # fit(pair priors, uv, photo) -> (Fit, TissueFit or None): the fitted skin points
+        pri, uv, _ = args
+        tf = f[1] if isinstance(f, tuple) else None
+        X, depths = (tf.skin_mm if tf is not None else pri.mean_skin()), list(pri.depth_mm)
+    else:  # fit(B, normals, names, uv, size, focal): the table depth along the bone normal
+        B, N, names, uv = args[:4]
+        mu, _ = model.prior(names)
+        X, depths = np.asarray(B, float) + np.asarray(mu)[:, None] * np.asarray(N, float), list(mu)
     facial = [f for _, f in pairs_of(skull, photo)]
-    # the fitted points as TodayModel builds them (table depth along the bone normal): the paper camera's origin
-    X = np.asarray(B, float) + np.asarray(mu)[:, None] * np.asarray(N, float)
-    out = to_result(skull.skull_id, fit, [SimpleNamespace(facial=f) for f in facial], np.asarray(uv), X, list(mu))
-    out.model_id = row["model_id"]
+    out = to_result(skull.skull_id, fit, [SimpleNamespace(facial=f) for f in facial], np.asarray(uv), X, depths)
+    out.model_id = getattr(res, "model_id", None) or row["model_id"]
     return out
-

@@ -43,8 +43,9 @@ class Summary:
 class Progress:
     """A progress bar on stderr with rate and ETA (a line every few seconds when stderr is not a terminal)."""
 
-    def __init__(self, total: int, stream=sys.stderr, every_s: float = 5.0):
-        """Count to `total` comparisons."""
+    def __init__(self, total: int, stream=None, every_s: float = 5.0):
+        """Count to `total` comparisons on `stream` (None: sys.stderr as it is now)."""
+        stream = stream or sys.stderr
         self.total, self.done, self.stream = total, 0, stream
         self.t0 = self.last = time.perf_counter()
         self.tty = getattr(stream, "isatty", lambda: False)()
@@ -76,10 +77,11 @@ def store_inputs(eng, skulls: list[tuple[SkullRecord, str]], photo_rows: list[di
 
 
 def screen(eng, skulls: list[tuple[SkullRecord, str]], photo_rows: list[dict], model, *, workers: int | None = None,
-           scheduler: str | None = None, batch_size: int = 200, log=sys.stderr, progress: bool = True) -> Summary:
+           scheduler: str | None = None, batch_size: int = 200, log=None, progress: bool = True) -> Summary:
     """Compare every skull with every photo row (screening.photos.read_photo's), storing rows in `eng`.
     workers=0: in-process; else a LocalCluster of `workers` (None: one per core) or the `scheduler`."""
     t_start = time.perf_counter()
+    log = log or sys.stderr
     model_id = keys.model_id_of(model)
     okey = keys.canonical_sha256(keys.options_of(model))
     store_inputs(eng, skulls, photo_rows)

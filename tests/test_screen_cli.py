@@ -27,9 +27,9 @@ def inputs(tmp_path_factory):
     return d, H.write_skulls(d / "skulls", which=(0,)), case / "case.json", missing / "case.json"
 
 
-def _run(argv, capsys):
-    if argv[0] != "import":  # the two-pass fit: these tests are about the command, not the scores
-        argv = [*argv, "--fit", "free"]
+def _run(argv, capsys, fast=True):
+    if fast and argv[0] != "import":  # the two-pass fit, no LR: these tests are about the command, not the scores
+        argv = [*argv, "--fit", "free"] + ([] if "--calibration" in argv else ["--calibration", "none"])
     code = cli.main([str(a) for a in argv])
     out = capsys.readouterr()
     return code, out.out, out.err
@@ -41,7 +41,7 @@ def test_import_then_screen_from_the_db_then_report_more(inputs, tmp_path, capsy
     code, out, _ = _run(["import", d / "photos", "--db", url], capsys)
     assert code == 0 and out.startswith("5 photo records: 5 ok, 0 failed; 5 new")
     assert _run(["import", d / "photos", "--db", url], capsys)[1].startswith("5 photo records: 5 ok, 0 failed; 0 new")
-    code, out, err = _run([*skulls, case, "--db", url, "--out", tmp_path / "out", "--workers", "0"], capsys)
+    code, out, err = _run([*skulls, case, "--db", url, "--out", tmp_path / "out", "--workers", "0"], capsys, False)
     assert code == 0 and "10 comparisons" in out and "10 computed now" in out
     assert re.search(r"\[#+\] 10/10 [\d.]+/s ETA", err)  # the progress bar: count, rate, ETA
     folders = sorted((tmp_path / "out").glob("*/ranked.json"))
@@ -55,7 +55,7 @@ def test_import_then_screen_from_the_db_then_report_more(inputs, tmp_path, capsy
         assert csv[0].startswith("# ranked by: log10_lr") and len(csv) == 2 + 5
         page = (f.parent / "summary.html").read_text()
         assert not re.search(r"(src|href)=\"?(https?:|//)", page)  # offline: nothing fetched
-    code, out, _ = _run(["report", "--db", url, "--out", tmp_path / "rep", "--top", "5"], capsys)
+    code, out, _ = _run(["report", "--db", url, "--out", tmp_path / "rep", "--top", "5"], capsys, False)
     assert code == 0 and len(out.splitlines()) == 2
     drawn = [p.read_text().count("<svg") for p in (tmp_path / "rep").glob("*/summary.html")]
     assert sorted(drawn) == sorted(min(5, sum(c.status == "ok" for c in RankedList.model_validate_json(

@@ -13,7 +13,6 @@ import pytest
 import sqlalchemy as sa
 
 import screen_helpers as H
-from matching.compare import TodayModel
 from screening import db, engine, photos, run
 from screening.run import screen
 
@@ -23,8 +22,7 @@ def inputs(tmp_path_factory):
     d = tmp_path_factory.mktemp("screen")
     H.write_photos(d / "photos", H.photo_records(3, 2))
     skulls = [(photos.read_skull(p), str(p)) for p in H.write_skulls(d / "skulls")]
-    cal = engine.default_model().calibration
-    return photos.read_photo_dir(d / "photos"), skulls, TodayModel(calibration=cal, focal="free")
+    return photos.read_photo_dir(d / "photos"), skulls, engine.default_model("none", fit="free")
 
 
 def _table(eng):

@@ -1,9 +1,11 @@
 """Comparison keys: record content, model and options name a comparison; ids and paths do not."""
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import pytest
 
-from matching.compare import TodayModel
+from fitting import tissue
 from matching.records import PhotoRecord, SkullRecord
 from screening import keys
 
@@ -23,17 +25,30 @@ def test_a_rename_keeps_the_key_a_landmark_edit_changes_it():
     assert keys.photo_key(moved) != keys.photo_key(PHOTO)
 
 
+@dataclass
+class Settings:
+    """A model without a model_id: keyed by its class, settings and depth table."""
+
+    table: dict
+    robust: str = "huber"
+    focal: str = "profile"
+
+
 def test_the_model_is_keyed_by_its_model_id_when_it_has_one():
     class Tissue:
         model_id = "ab" * 32
 
-    assert keys.model_id_of(Tissue()) == "ab" * 32
-    a, b = TodayModel(), TodayModel(focal="free")
-    assert keys.model_id_of(a) == keys.model_id_of(TodayModel()) and keys.model_id_of(a) != keys.model_id_of(b)
-    table = dict(a.table)
+    class PerPairs:  # a model_id of the landmark names: the model's own table is asked for
+        def model_id(self, cranial):
+            return f"id-of-{len(cranial)}-names"
+
+    assert keys.model_id_of(Tissue()) == "ab" * 32 and keys.model_id_of(PerPairs()) == "id-of-0-names"
+    table = tissue.load_table()
+    a, b = Settings(table), Settings(table, focal="free")
+    assert keys.model_id_of(a) == keys.model_id_of(Settings(dict(table))) != keys.model_id_of(b)
     name = next(iter(table))
-    table[name] = table[name].model_copy(update={"depth_mm": table[name].depth_mm + 1})
-    assert keys.model_id_of(TodayModel(table=table)) != keys.model_id_of(a)
+    edited = {**table, name: table[name].model_copy(update={"depth_mm": table[name].depth_mm + 1})}
+    assert keys.model_id_of(Settings(edited)) != keys.model_id_of(a)
 
 
 @pytest.mark.parametrize("i", range(4))

@@ -36,7 +36,8 @@ def _rows(url):
 
 def test_a_screen_on_postgresql_equals_the_sqlite_one(pg_url, inputs, tmp_path, capsys):
     d, skulls = inputs
-    args = [*map(str, skulls), "--photos", str(d / "photos"), "--workers", "0", "--no-progress", "--fit", "free"]
+    args = [*map(str, skulls), "--photos", str(d / "photos"), "--workers", "0", "--no-progress", "--fit", "free",
+            "--calibration", "none"]
     assert cli.main([*args, "--db", pg_url, "--out", str(tmp_path / "pg")]) == 0
     lite = f"sqlite:///{tmp_path / 'r.sqlite'}"
     assert cli.main([*args, "--db", lite, "--out", str(tmp_path / "lite")]) == 0
@@ -46,7 +47,8 @@ def test_a_screen_on_postgresql_equals_the_sqlite_one(pg_url, inputs, tmp_path, 
     assert cli.main([*args, "--db", pg_url, "--out", str(tmp_path / "pg")]) == 0
     assert "0 computed now, 4 already stored" in capsys.readouterr().out
     assert len(_rows(pg_url)) == 4
-    assert cli.main(["report", "--db", pg_url, "--out", str(tmp_path / "rep"), "--top", "3", "--fit", "free"]) == 0
+    assert cli.main(["report", "--db", pg_url, "--out", str(tmp_path / "rep"), "--top", "3", "--fit", "free",
+                     "--calibration", "none"]) == 0
     html = next((tmp_path / "rep").glob("*/summary.html")).read_text()
     assert html.count("<svg") == 3
 

@@ -8,7 +8,7 @@ import pytest
 import sqlalchemy as sa
 
 import screen_helpers as H
-from matching.compare import TodayModel, compare_pair
+from matching.compare import compare_pair
 from screening import db, engine, photos
 from screening.run import screen
 
@@ -23,10 +23,9 @@ def inputs(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def quick(inputs):
-    """The default model with the two-pass fit (~10x faster): for tests about storage, not about scores."""
-    m = inputs[3]
-    return TodayModel(table=m.table, calibration=m.calibration, focal="free")
+def quick():
+    """compare's two-pass fit (~10x faster), no calibration: for tests about storage, not about scores."""
+    return engine.default_model("none", fit="free")
 
 
 def _rows(eng):
