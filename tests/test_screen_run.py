@@ -114,11 +114,9 @@ def test_an_interrupted_run_keeps_its_batches_and_the_rerun_does_the_rest(inputs
 def test_a_comparison_that_raises_is_a_failed_row(inputs):
     _, recs, skulls, model = inputs
 
-    class Broken:
-        calibration = None
-
-        def prior(self, names):
-            return model.prior(names)
+    class Broken:  # the model, but its fit raises
+        def __getattr__(self, name):
+            return getattr(model, name)
 
         def fit(self, *a):
             raise ZeroDivisionError("division by zero\nsecond line")
