@@ -3,6 +3,7 @@
     .venv/bin/python bench/tissue.py --json            # the full run (200 cameras per head, 500 heads)
     .venv/bin/python bench/tissue.py --quick --json    # a small run (30 cameras, 60 heads)
     .venv/bin/python bench/tissue.py --train --json    # the population on the TRAINING seeds only
+    .venv/bin/python bench/tissue.py --variants --json # generic-pair treatments on the real heads (~1 min)
 
 Cameras (both parts): 3000 × 4000 px, face width (soft zygion to soft zygion) 200–900 px, yaw ±40°,
 pitch ±20°, roll ±8°, f35 28–200 mm (35 mm-equivalent on the image WIDTH, 36 mm: docs/conventions.md),
@@ -442,6 +443,65 @@ def real_head(name: str, n_cams: int, model: TissueModel, with_today: bool = Tru
     return out
 
 
+def generic_variants(pri, generic: np.ndarray, cranial) -> dict:
+    """The generic pairs' treatments compared leave-one-head-out (docs/fitting.md, "Generic pairs"): PairPriors
+    per variant name. `pri` is build_priors' (isotropic, off the factor); 'before' restores the direction
+    model's own cone (fitting.tissue_pairs.DEFAULTS / NORMAL) and the factor."""
+    from fitting.tissue_pairs import DEFAULTS, NORMAL
+
+    cone = np.array([DEFAULTS.get(c, NORMAL).angle_sd_deg for c in cranial])
+    out = {}
+    for name, iso, shared in (("before", False, True), ("off_factor", False, False), ("isotropic", True, True),
+                              ("isotropic_off_factor", True, False)):
+        p = pri.subset(np.arange(len(cranial)))
+        p.angle_sd_deg = np.where(generic & ~iso, cone, p.angle_sd_deg)
+        p.shared = np.where(generic & shared, 1.0, p.shared)
+        out[name] = p
+    return out
+
+
+def variants(n_cams: int) -> dict:
+    """Overlay % IEC of each generic-pair variant on each real head (no uncertainty: the accuracy only)."""
+    out = {}
+    fr = (f35_to_px(F35[0], W), f35_to_px(F35[1], W))
+    for name in HEADS:
+        head, skull, skin_mesh = load_real_head(name)
+        excl = HEADS[name]["exclude_head"]
+        have_b, have_s = set(skull.names), {lm.name for lm in head.skin.landmarks}
+        cranial = [c for c in lmk.FACIAL_OF if c in have_b and lmk.FACIAL_OF[c] in have_s]
+        facial = lmk.facial_names(cranial)
+        bone, skin = head.skull.points(cranial), head.skin.points(facial)
+        zyg = head.skin.points(["soft_zygion_l", "soft_zygion_r"])
+        zyg_mm = float(np.linalg.norm(zyg[0] - zyg[1]))
+        eyes = head.skin.points(["ectocanthion_l", "ectocanthion_r"]) if "ectocanthion_l" in have_s else None
+        table = tissue.load_table(exclude_head=excl)
+        pri = build_priors(skull.mesh, cranial, bone, table, facial, pairs=tissue.load_pairs(exclude_head=excl))
+        generic = np.array([c not in table for c in cranial])
+        V = generic_variants(pri, generic, cranial)
+        rows = {k: [] for k in ["none", *V]}
+        rng = np.random.default_rng(SEEDS["real_heads"])  # the same cameras as real_head's
+        for _ in range(n_cams):
+            cam = place_camera(draw_camera(rng), skin.mean(axis=0), zyg_mm, W, H)
+            uv = cam.project(skin) + rng.normal(size=(len(skin), 2))
+            vis = visible_on_skin(skin_mesh, skin, cam) & inside(uv)
+            if vis.sum() < 5:
+                continue
+            zp = cam.project(zyg)
+            if eyes is not None:
+                e = cam.project(eyes)
+                iec = float(np.linalg.norm(e[0] - e[1]))
+            else:
+                iec = IEC_MEAN_MM * float(np.linalg.norm(zp[0] - zp[1])) / zyg_mm
+            base = solve(bone[vis], uv[vis], (W, H), focal_prior=FocalPrior())
+            rows["none"].append(score(base, cam, skull, iec, uncertainty=False))
+            for k, p in V.items():
+                rows[k].append(score(fit_tissue(p.subset(vis), uv[vis], (W, H), fr), cam, skull, iec,
+                                     uncertainty=False))
+        out[name] = {k: summarize(v) for k, v in rows.items()}
+        out[name]["generic_pairs"] = [f for f, g in zip(facial, generic) if g]
+    return out
+
+
 def population(n_heads: int, model: TissueModel, seed: int, gen: Generator = Generator(), with_today: bool = True):
     """The synthetic population's figures: model (per skull and pooled as 'all'), none and today pooled."""
     table = tissue.load_table()
@@ -505,6 +565,8 @@ def main(argv=None) -> int:
     ap.add_argument("--cameras", type=int, default=None)
     ap.add_argument("--heads", type=int, default=None)
     ap.add_argument("--no-today", action="store_true", help="skip today's fit (no git worktree)")
+    ap.add_argument("--variants", action="store_true",
+                    help="only the real heads' overlay under each generic-pair treatment (leave-one-head-out)")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="a TissueModel setting for this run (training seeds only: the defaults are frozen)")
     args = ap.parse_args(argv)
@@ -522,7 +584,9 @@ def main(argv=None) -> int:
                          "model": model.as_dict(), "model_id": model_id(tissue.load_table(), model),
                          "median_ms_outline": None, "outline_term": "not implemented: the fit has no outline term yet",
                          "pfl_prior": "not measured: needs dacryon/endocanthion pairs and EXIF cases"}}
-    if args.train:
+    if args.variants:
+        result["generic_variants"] = variants(n_cams)
+    elif args.train:
         result["population_train"] = population(n_heads, model, SEEDS["population_train"], with_today=False)
     else:
         result["real_heads"] = real_heads(n_cams, model, not args.no_today)
@@ -536,6 +600,8 @@ def main(argv=None) -> int:
         for m, st in per.items():
             if isinstance(st, dict) and "cases" in st:
                 blocks.append((f"{head}/{m}", st))
+    for head, per in result.get("generic_variants", {}).items():
+        blocks += [(f"{head}/{k}", st) for k, st in per.items() if isinstance(st, dict) and "cases" in st]
     for part in ("population", "population_train"):
         for k, st in result.get(part, {}).items():
             if isinstance(st, dict) and "cases" in st:

@@ -66,7 +66,9 @@ def fit_tissue_case(case, pairs, mesh, robust: str | None = "huber") -> CaseTiss
     table_all = {**table, **{c: tissue.generic_depth(c, base) for c in missing}}
     X = np.array([p.skull.xyz_mm for p in pairs], float)
     table_pairs = tissue.load_pairs()  # each pair's direction model (config/tissue_depths.json)
-    pri = build_priors(mesh, cranial, X, table_all, [p.facial for p in pairs], pairs=table_pairs)
+    # the generic prior is built from the table without the case's overrides (as fit_case's message says);
+    # build_priors knows a pair as generic by its absence from `table`
+    pri = build_priors(mesh, cranial, X, table, [p.facial for p in pairs], generic=table_all.get, pairs=table_pairs)
     uv = np.array([p.face.uv_px for p in pairs], float)
     photo = case.photo
     size = (photo.width_px, photo.height_px)

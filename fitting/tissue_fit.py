@@ -6,7 +6,7 @@ Unknowns θ (8 + 3n), in this order:
     thickness factor), then per pair (e_i, a_i1, a_i2): its depth deviation and its direction's
     deviation in its tangent plane; all but the camera in standard units.
 Skin point of pair i (skull frame, mm):
-    d_i = μ_i + σ_i·(λ·z + √(1 − λ²)·e_i)                     (depth: prior mean μ_i, SD σ_i)
+    d_i = μ_i + σ_i·(λ_i·z + √(1 − λ_i²)·e_i)                 (depth: prior mean μ_i, SD σ_i; λ_i = λ·shared_i)
     S_i = X_i + d_i·u_i + α_i·√(μ_i² + σ_i²)·(a_i1·t1_i + a_i2·t2_i)   (u_i unit direction, t1, t2 ⟂ u_i)
 so depths are correlated by λ² between pairs (a person thick here is thick everywhere) and a
 well-seen pair informs the others through z. The direction deviation is to first order in α_i
@@ -65,7 +65,9 @@ class PairPriors:
     """Per-pair tissue priors in numpy form (n pairs).
 
     anchor_mm (n, 3) bone landmarks; direction (n, 3) unit vectors (skull frame); depth_mm, sd_mm (n,)
-    the depth prior (σ > 0); angle_sd_deg (n,) the direction's angular SD; names: facial names."""
+    the depth prior (σ > 0); angle_sd_deg (n,) the direction's angular SD; names: facial names; shared (n,)
+    in [0, 1]: how much of the pair's depth follows the person's shared thickness factor (1: loading λ, 0: none,
+    for a generic prior whose SD is "depth unknown", not a population's spread; default all 1)."""
 
     anchor_mm: np.ndarray
     direction: np.ndarray
@@ -73,6 +75,7 @@ class PairPriors:
     sd_mm: np.ndarray
     angle_sd_deg: np.ndarray
     names: list[str] = field(default_factory=list)
+    shared: np.ndarray | None = None
 
     def __post_init__(self):
         n = len(self.anchor_mm)
@@ -92,6 +95,10 @@ class PairPriors:
                 raise ValueError(f"{what} of pair '{self._name(bad[0])}' is {v[bad[0]]}: must be > 0")
         if not np.all(np.isfinite(self.depth_mm)) or not np.all(np.isfinite(self.anchor_mm)):
             raise ValueError("depth_mm and anchor_mm must be finite")
+        self.shared = np.ones(n) if self.shared is None else np.asarray(self.shared, float).reshape(n)
+        bad = np.flatnonzero(~((self.shared >= 0) & (self.shared <= 1)))
+        if len(bad):
+            raise ValueError(f"shared of pair '{self._name(bad[0])}' is {self.shared[bad[0]]}: must be in [0, 1]")
 
     def _name(self, i: int) -> str:
         return self.names[i] if i < len(self.names) else f"#{i}"
@@ -100,7 +107,8 @@ class PairPriors:
         """The pairs selected by a boolean mask or index array."""
         idx = np.arange(len(self.anchor_mm))[keep]
         return PairPriors(self.anchor_mm[idx], self.direction[idx], self.depth_mm[idx], self.sd_mm[idx],
-                          self.angle_sd_deg[idx], [self.names[i] for i in idx] if self.names else [])
+                          self.angle_sd_deg[idx], [self.names[i] for i in idx] if self.names else [],
+                          self.shared[idx])
 
     def mean_skin(self) -> np.ndarray:
         """(n, 3) skin points at the prior means."""
@@ -187,8 +195,8 @@ class _Problem:
         self.n = len(uv)
         self.isd = 1.0 / np.asarray(sd_px, float)
         self.phi0, self.s_phi, self.k = phi0, s_phi, model.huber_k
-        lam = model.loading
-        self.gz, self.ge = pri.sd_mm * lam, pri.sd_mm * math.sqrt(1 - lam * lam)
+        lam = model.loading * pri.shared
+        self.gz, self.ge = pri.sd_mm * lam, pri.sd_mm * np.sqrt(1 - lam * lam)
         self.t1, self.t2 = tangent_frames(pri.direction)
         # a direction off by a small angle moves the skin point sideways by about angle × depth; taken at
         # the depth's prior RMS, √(μ² + σ²), so that the skin point stays linear in the unknowns (with

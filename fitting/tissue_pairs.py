@@ -14,6 +14,13 @@ each with its angular SD (deg). Which one a pair gets, in order:
     3. only where the table has no entry for the pair (a landmark in its 'missing', or an entry left out for
        leave-one-head-out): DEFAULTS below, each with its reason, else NORMAL.
 None was set by fitting a head (docs/fitting.md, "The soft-tissue model").
+
+A pair with the GENERIC prior (no table figure, no case override: fitting.tissue.generic_depth) says "some mm
+of tissue, where unknown": its skin point is scattered isotropically, as far across its direction as along it
+(the angular SD that makes the lateral SD equal the depth SD), and it is off the shared thickness factor (its
+SD is ignorance of the mean, not a population's spread that co-varies with the person's thickness). Chosen
+leave-one-head-out (docs/fitting.md, "Generic pairs"): better on each held-out real head than a bone-normal
+cone loading the factor.
 """
 from __future__ import annotations
 
@@ -123,7 +130,8 @@ def build_priors(mesh, cranial: Sequence[str], points_mm, table: Mapping, facial
     """PairPriors for the pairs anchored at `cranial` (points_mm (n, 3) on `mesh`).
 
     table: cranial name → TissueDepth (fitting.tissue.load_table, with a case's overrides); a name the
-    table lacks gets `generic(name)` (default fitting.tissue.generic_depth). pairs: facial name →
+    table lacks gets `generic(name)` (default fitting.tissue.generic_depth), isotropic and off the shared
+    factor (module docstring). pairs: facial name →
     fitting.tissue.Pair, the table's direction models (default fitting.tissue.load_pairs(); pass the same
     option / exclude_head as the table). facial defaults to each cranial's FACIAL_OF counterpart. An offset
     model's depth is |vector| along it (the table checks depth_mm equals it), with the entry's SD."""
@@ -134,6 +142,7 @@ def build_priors(mesh, cranial: Sequence[str], points_mm, table: Mapping, facial
     names = list(facial) if facial is not None else [lmk.FACIAL_OF.get(c, c) for c in cranial]
     tp = table_pairs(pairs, cranial, names)
     entries = []
+    is_generic = np.array([table.get(c) is None for c in cranial], bool)
     for c in cranial:
         e = table.get(c)
         entries.append(e if e is not None else (generic or (lambda n: tissue.generic_depth(n, table)))(c))
@@ -158,7 +167,9 @@ def build_priors(mesh, cranial: Sequence[str], points_mm, table: Mapping, facial
             ang[i] = math.degrees(m.lateral_sd_mm / math.hypot(mu[i], sd[i]))
         if sd[i] <= 0:
             raise ValueError(f"tissue sd_mm of '{c}' is {sd[i]:g} mm: must be > 0 (a prior, not an exact depth)")
-    return PairPriors(X, U, mu, sd, ang, names)
+        if is_generic[i]:  # isotropic: the lateral scatter angle × √(μ² + σ²) equals the depth SD
+            ang[i] = math.degrees(sd[i] / math.hypot(mu[i], sd[i]))
+    return PairPriors(X, U, mu, sd, ang, names, np.where(is_generic, 0.0, 1.0))
 
 
 def model_id(table: Mapping, model: TissueModel, outline: Mapping | None = None, pairs: Mapping | None = None) -> str:
@@ -177,6 +188,7 @@ def model_id(table: Mapping, model: TissueModel, outline: Mapping | None = None,
         "directions": {k: {"model": m.model, "vector": m.vector, "angle_sd_deg": m.angle_sd_deg}
                        for k, m in sorted(DEFAULTS.items())},
         "normal": {"angle_sd_deg": NORMAL.angle_sd_deg}, "case_fixed_sd_deg": CASE_FIXED_SD_DEG,
+        "generic": {"sd_mm": tissue.GENERIC_SD_MM, "isotropic": True, "shared_factor": 0.0},
         "priors": model.as_dict(), "outline": dict(outline or {"enabled": False}),
         "version": digibot.__version__,
     }

@@ -75,12 +75,18 @@ def test_focal_length_on_a_bound_warns(setup, tmp_path):
 
 def test_map_focal_length_past_the_range_warns(setup, tmp_path):
     """The tissue MAP fit (the default) flags a focal length at or past its prior's 2-SD edge, the range's
-    bound: a 10 mm (35 mm-equivalent) lens close to the face pulls it below 28 mm; a 70 mm one does not."""
+    bound: a 10 mm (35 mm-equivalent) lens close to the face pulls it below 28 mm; a 70 mm one does not. The
+    pairs with a table figure, zygia and gonia included: the perspective is in the depth extent of the pairs,
+    and a generic pair (prosthion) is free by 10 mm in every direction (docs/fitting.md, "Generic pairs"):
+    with the 9 midface pairs alone the MAP stays at 39 mm, with the 10 of SET_10 at 35 mm."""
     import trimesh
 
+    from fitting import tissue
     from fitting.tissue_pairs import build_priors
 
     ann, names, _ = setup
+    wide = dict.fromkeys(names + ["zygion_l", "zygion_r", "gonion_l", "gonion_r"])
+    names = [n for n in wide if n in tissue.load_table()]
     mesh = trimesh.load(SKULL, force="mesh", process=False)
     S = build_priors(mesh, names, ann.points(names), _table(names)).mean_skin()
     for f35, flagged in ((10.0, True), (70.0, False)):

@@ -54,6 +54,8 @@ def test_gradient_matches_finite_differences(skull):
     from fitting.tissue_fit import _Problem, focal_prior_log
 
     _, pri = skull
+    pri = pri.subset(np.arange(len(pri.names)))
+    pri.shared = np.where(np.arange(len(pri.names)) % 3 == 0, 0.0, 1.0)  # pairs off the shared factor too
     cam, uv = _shoot(pri, _camera(), noise=3.0, seed=4)
     fit = fit_tissue(pri, uv, (W, H), RANGE)
     prob = fit.problem
@@ -141,6 +143,9 @@ def test_bad_priors_name_the_pair():
     U[1] = 0
     with pytest.raises(ValueError, match="direction of pair 'b' has zero length"):
         PairPriors(X, U, np.ones(4), np.ones(4), np.full(4, 10.0), ["a", "b", "c", "d"])
+    with pytest.raises(ValueError, match="shared of pair 'd' is 1.5"):
+        PairPriors(X + 0, np.tile([1.0, 0, 0], (4, 1)), np.ones(4), np.ones(4), np.full(4, 10.0), ["a", "b", "c", "d"],
+                   [1, 0, 0.5, 1.5])
     with pytest.raises(ValueError, match="vector"):
         DirectionModel("fixed", (0.0, 0.0, 0.0))
     with pytest.raises(ValueError, match="direction model 'sideways'"):
@@ -213,3 +218,25 @@ def test_leave_one_out_names_a_misplaced_pair_and_only_it(skull):
     uv[j] += (0.0, 60.0)
     s, d = loo_scores(fit_tissue(pri, uv, (W, H), RANGE), pri, uv, RANGE)
     assert s.argmax() == j and s[j] > LOO_SDS and np.delete(s, j).max() < LOO_SDS and d[j] > 40
+
+
+def test_generic_pairs_are_isotropic_and_off_the_shared_factor(skull):
+    """A pair without a table figure (the generic prior: 'some mm of tissue, where unknown') scatters as far
+    across its direction as along it and does not follow the person's thickness factor; table pairs do."""
+    mesh, _ = skull
+    ann = lmk.embedded_skull_landmarks()
+    names = ["zygion_l", "nasion", "prosthion"]
+    loo = tissue.load_table(exclude_head="head-vtk")
+    pri = build_priors(mesh, names, ann.points(names), loo, pairs=tissue.load_pairs(exclude_head="head-vtk"))
+    lateral_mm = np.radians(pri.angle_sd_deg) * np.hypot(pri.depth_mm, pri.sd_mm)
+    assert pri.shared.tolist() == [0.0, 1.0, 0.0]
+    assert lateral_mm[[0, 2]] == pytest.approx(pri.sd_mm[[0, 2]]) and pri.sd_mm[0] == tissue.GENERIC_SD_MM
+    assert pri.angle_sd_deg[1] == 15.0  # nasion: the table's own cone
+    # a thick face: the factor rises for the table pairs, and the generic pair's depth is not dragged with it
+    full = build_priors(mesh, NAMES, ann.points(NAMES), tissue.load_table())
+    full.shared = np.where(np.array(NAMES) == "gonion_l", 0.0, 1.0)
+    thick = full.anchor_mm + (full.depth_mm + 1.5 * full.sd_mm * full.shared)[:, None] * full.direction
+    cam, uv = _shoot(full, _camera(yaw=25.0), skin=thick, noise=1.0, seed=2)
+    fit = fit_tissue(full, uv, (W, H), (cam.focal_px, cam.focal_px))
+    g = NAMES.index("gonion_l")
+    assert fit.factor > 0.5 and abs(fit.depths_mm[g] - full.depth_mm[g]) < 0.25 * full.sd_mm[g]  # 0.43 on the factor
