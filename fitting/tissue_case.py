@@ -66,9 +66,10 @@ def fit_tissue_case(case, pairs, mesh, robust: str | None = "huber") -> CaseTiss
     table_all = {**table, **{c: tissue.generic_depth(c, base) for c in missing}}
     X = np.array([p.skull.xyz_mm for p in pairs], float)
     table_pairs = tissue.load_pairs()  # each pair's direction model (config/tissue_depths.json)
-    # the generic prior is built from the table without the case's overrides (as fit_case's message says);
-    # build_priors knows a pair as generic by its absence from `table`
-    pri = build_priors(mesh, cranial, X, table, [p.facial for p in pairs], generic=table_all.get, pairs=table_pairs)
+    # build_priors knows a generic pair by its absence from the table it is given: a case override that is the
+    # generic prior itself (the demo writes them into the case so the report lists them) stays generic
+    known = {c: t for c, t in table.items() if not _is_generic(c, t, base)}
+    pri = build_priors(mesh, cranial, X, known, [p.facial for p in pairs], generic=table_all.get, pairs=table_pairs)
     uv = np.array([p.face.uv_px for p in pairs], float)
     photo = case.photo
     size = (photo.width_px, photo.height_px)
@@ -80,6 +81,16 @@ def fit_tissue_case(case, pairs, mesh, robust: str | None = "huber") -> CaseTiss
     return CaseTissueFit(fit, tf.skin_mm, [float(d) for d in tf.depths_mm], missing,
                          model_id(table_all, model, pairs=table_pairs), tf,
                          [float(table_all[c].depth_mm) for c in cranial], pri, uv, fr, model)
+
+
+def _is_generic(cranial: str, entry, base) -> bool:
+    """The entry is the generic prior of a landmark the table has no figure for (fitting.tissue.generic_depth)."""
+    if cranial in base:
+        return False
+    from fitting import tissue
+
+    g = tissue.generic_depth(cranial, base)
+    return (entry.depth_mm, entry.sd_mm, entry.direction) == (g.depth_mm, g.sd_mm, g.direction)
 
 
 def to_fit(tf: TissueFit, uv: np.ndarray, focal_range_px: tuple[float, float], at_bound: bool = False):

@@ -240,3 +240,26 @@ def test_generic_pairs_are_isotropic_and_off_the_shared_factor(skull):
     fit = fit_tissue(full, uv, (W, H), (cam.focal_px, cam.focal_px))
     g = NAMES.index("gonion_l")
     assert fit.factor > 0.5 and abs(fit.depths_mm[g] - full.depth_mm[g]) < 0.25 * full.sd_mm[g]  # 0.43 on the factor
+
+
+def test_a_case_override_that_is_the_generic_prior_stays_generic(skull):
+    """The demo writes the generic prior into the case (digibot.demo.no_depth_overrides) so the report lists it:
+    the fit must treat it as the generic prior it is (isotropic, off the factor), not as a table figure."""
+    from digibot.demo import no_depth_overrides
+    from digibot.schemas import Case, FileRef, Landmark2D, Photo
+    from fitting.fit_case import fit_case
+
+    mesh, pri = skull
+    names = NAMES + ["prosthion"]
+    ann = lmk.embedded_skull_landmarks()
+    full = build_priors(mesh, names, ann.points(names), tissue.load_table())
+    cam, uv = _shoot(full, _camera(), noise=1.0, seed=5)
+    case = Case(case_id="g", skull=FileRef.of(lmk.REPO / ann.mesh), skull_landmarks=ann.get(names),
+                photo=Photo(original=FileRef.of(lmk.REPO / "data" / "photos" / "astronaut.png"), width_px=W,
+                            height_px=H, landmarks_only=True),
+                face_landmarks=[Landmark2D(name=f, uv_px=tuple(p)) for f, p in zip(lmk.facial_names(names), uv)])
+    plain = fit_case(case, mesh=mesh)
+    case.tissue = no_depth_overrides(case)
+    assert [t.landmark for t in case.tissue] == ["prosthion"]
+    explicit = fit_case(case, mesh=mesh)
+    assert explicit.camera.focal_px == pytest.approx(plain.camera.focal_px, rel=1e-9)
