@@ -41,7 +41,9 @@ def solve_with_tissue(X, uv, image_size, sd_mm, focal_prior=None, robust=None, n
     soft-tissue uncertainty sd_mm (n,) (tissue_weights). The paper's solvers take no weights: one pass.
     X (n, 3) mm, uv (n, 2) px; robust: a loss name (fitting/loss.py)."""
     first = solve(X, uv, image_size, solver=solver, focal_prior=focal_prior, robust=robust, names=names, seed=seed)
-    if solver != "exact" or not first.converged or not first.distance_mm:
+    # the first pass only gives the magnification: one that ran out of iterations near the optimum still gives
+    # it, and the weighted pass's own convergence is the fit's (it was reported not converged when it was)
+    if solver != "exact" or not first.distance_mm or not math.isfinite(first.distance_mm):
         return first
     m = first.focal_px / first.distance_mm
     fit = solve(X, uv, image_size, solver=solver, focal_prior=focal_prior, robust=robust, names=names, seed=seed,
@@ -109,7 +111,9 @@ def solve_with_focal_prior(X, uv, image_size, sd_mm, focal_prior=None, robust=No
     best.time_ms, best.iterations = calls
     best.focal_bounds_px = (lo, hi)
     best.focal_at_bound = bool(min(x[k] - grid[0], grid[-1] - x[k]) < 1e-3)
-    if 0 < i < FOCAL_GRID - 1:  # SD of ln f from the profile's curvature: var = 2 / J''
+    # SD of ln f from the profile's curvature, var = 2 / J'': only where the optimum's neighbours were fitted (a
+    # grid point whose fit did not converge has J = inf, which read as an infinite curvature, SD "± 0 %")
+    if 0 < i < FOCAL_GRID - 1 and np.all(np.isfinite(Jg[i - 1:i + 2])):
         h = grid[1] - grid[0]
         d2 = (Jg[i - 1] - 2 * Jg[i] + Jg[i + 1]) / h ** 2
         best.focal_sd_pct = float(100 * math.sqrt(2 / d2)) if d2 > 0 else None

@@ -30,7 +30,7 @@ from fitting.interface import Intrinsics, SolverResult
 from fitting.loss import Loss
 
 EXACT_PX2 = 1e-16  # mean squared residual (px²) below which data count as fitted exactly (1e-8 px RMS)
-MAX_ITER = 100
+MAX_ITER = 200  # with the Huber loss valid cases took 128–135 iterations (100 left them unconverged)
 
 
 class LMOptions(NamedTuple):

@@ -45,3 +45,51 @@ def test_a_known_focal_length_is_left_alone():
     uv = cam.project(X) + np.random.default_rng(0).normal(0, 3.0, (len(X), 2))
     fit = solve_with_focal_prior(X, uv, (W, H), SD, FocalPrior(focal_35mm=50.0), "huber")
     assert fit.focal_px == pytest.approx(cam.focal_px, rel=1e-9)
+
+
+def _noisy_case(seed=2):
+    rng = np.random.default_rng(seed)
+    cam = place_camera(CameraDraw(15.0, -5.0, 2.0, 70.0, 400.0, 0.0, 0.0), X.mean(axis=0), 139.0)
+    return cam.project(X) + rng.normal(0, 8.0, (len(X), 2))
+
+
+def test_an_unconverged_grid_point_next_to_the_optimum_gives_no_sd_not_zero(monkeypatch):
+    """A profile point whose fixed-f fit did not converge has infinite cost: next to the optimum it must not read
+    as an infinite curvature (the reported focal SD was '± 0 %' for a focal length 39 % off)."""
+    import fitting.focal_profile as fp
+
+    uv = _noisy_case()
+    ref = solve_with_focal_prior(X, uv, (W, H), SD, FocalPrior(), "huber")
+    assert ref.focal_sd_pct is not None and ref.focal_sd_pct > 0
+    real = fp.solve
+
+    def flaky(*a, **k):  # every fixed-f fit above the reference optimum fails to converge
+        fit = real(*a, **k)
+        fp_ = k.get("focal_prior")
+        if fp_ is not None and fp_.focal_35mm is not None and fit.focal_px > ref.focal_px * 1.02:
+            fit.converged = False
+        return fit
+
+    monkeypatch.setattr(fp, "solve", flaky)
+    fit = fp.solve_with_focal_prior(X, uv, (W, H), SD, FocalPrior(), "huber")
+    assert fit.focal_sd_pct is None or fit.focal_sd_pct > 1.0
+
+
+def test_an_unconverged_first_pass_does_not_make_the_fit_unconverged(monkeypatch):
+    """The unweighted first pass only gives the magnification: if it runs out of iterations, the weighted pass's
+    convergence is the fit's."""
+    import fitting.focal_profile as fp
+
+    uv = _noisy_case(3)
+    real = fp.solve
+
+    def first_fails(*a, **k):
+        fit = real(*a, **k)
+        if k.get("weights") is None:
+            fit.converged = False
+        return fit
+
+    monkeypatch.setattr(fp, "solve", first_fails)
+    fit = fp.solve_with_tissue(X, uv, (W, H), SD, FocalPrior(), "huber")
+    assert fit.converged and fit.iterations > 0
+
