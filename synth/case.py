@@ -1,7 +1,8 @@
 """A synthetic case: a head photographed through a known camera, written as photo.png, head.ply, case.json.
 
-The facial landmarks are the skin points over the cranial landmarks (along the outward bone normal),
-projected through the true camera and kept only where the depth buffer shows them (not hidden by the
+The facial landmarks are the head's skin points (synth.heads: over the cranial landmarks along the outward
+bone normal, or by their own definition for the table's fixed-direction and relation pairs), projected through
+the true camera and kept only where the depth buffer shows them (not hidden by the
 head itself); the true camera goes into the case's `truth`.
 """
 from __future__ import annotations

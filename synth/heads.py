@@ -3,7 +3,7 @@ point over each, from the embedded skull (soft tissue grown from drawn depths) o
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +27,44 @@ class Head:
     drawn_mm: dict[str, float]  # cranial name -> the depth drawn from the table (embedded default)
     provenance: str
     seconds: float = 0.0
+    placed_by: dict[str, str] = field(default_factory=dict)  # facial name -> how its skin point was placed
+
+
+CONE_DEG = 15.0  # a relation's direction: uniform in this cone about the table's (the population's spec)
+# Pairs whose skin point is not "the skin over the bone along its normal" but a landmark of its own: the
+# table gives them a fixed direction (subnasale in front of the spine, soft zygion the most lateral cheek
+# point) or a positional relation (the canthus across the orbit from ectoconchion). ACROSS: relations whose
+# point lies in the opening of the orbit: the canthus is where the lids meet, on the face's surface in front.
+ACROSS = ("ectoconchion_l", "ectoconchion_r")
+FORWARD = np.array([1.0, 0.0, 0.0])  # the Frankfort forward axis (docs/conventions.md)
+
+
+def _first_hit(skin: trimesh.Trimesh, origin: np.ndarray, direction: np.ndarray) -> np.ndarray | None:
+    """The nearest point where the ray origin + s·direction (s > 0) meets the skin, or None."""
+    locs, _, _ = skin.ray.intersects_location(origin[None], direction[None], multiple_hits=True)
+    if not len(locs):
+        return None
+    s = (locs - origin) @ direction
+    ok = s > 1e-6
+    return locs[ok][np.argmin(s[ok])] if ok.any() else None
+
+
+def place_by_definition(skin: trimesh.Trimesh, name: str, bone_mm: np.ndarray, direction: np.ndarray,
+                        length_mm: float, rng: np.random.Generator) -> tuple[np.ndarray | None, str]:
+    """The skin point of a pair with a fixed direction or a relation (not a thickness), and how it was placed.
+
+    direction (3,) the table's (skull frame); the drawn direction is uniform in a CONE_DEG cone about it. A fixed
+    direction: the first skin hit along it from the bone point (bone_mm (3,)). ACROSS: the relation's point
+    bone + length_mm·direction (in the orbit's opening), carried forward (+x) to the skin. None: no skin there."""
+    from fitting.tissue_population import cone_directions
+
+    u = cone_directions(rng, (direction / np.linalg.norm(direction))[None], CONE_DEG)[0]
+    if name in ACROSS:
+        p = bone_mm + length_mm * u
+        return _first_hit(skin, p, FORWARD), (
+            f"{length_mm:.1f} mm from the bone along a direction {CONE_DEG:g} deg about the table's, then forward "
+            f"(+x) to the skin")
+    return _first_hit(skin, bone_mm, u), f"first skin hit along a direction {CONE_DEG:g} deg about the table's"
 
 
 def _as_depth_dict(drawn, names) -> dict[str, float]:
@@ -41,7 +79,10 @@ def _as_depth_dict(drawn, names) -> dict[str, float]:
 def embedded_head(seed: int = 0, params: SkinParams | None = None, sample_depths=None) -> Head:
     """The embedded default: the embedded skull and its annotated landmarks under a soft-tissue layer
     grown from tissue depths DRAWN (seeded) from the depth table's distribution (fitting.tissue), not its
-    means, so a fit assuming the means is tested honestly. Facial landmarks: the skin over each cranial one."""
+    means, so a fit assuming the means is tested honestly. Facial landmarks: the skin over each cranial one
+    along its bone normal, except the pairs the table gives a fixed direction or a relation (subnasale, soft
+    zygion, the canthi): those by their own definition (place_by_definition; `Head.placed_by` says how), so the
+    generator differs from the fit's prior (a cone, not its Gaussian; the skin's own depth along it)."""
     from digibot.paths import SKULL_MESH
     from fitting.landmarks import FACIAL_OF, embedded_skull_landmarks
 
@@ -65,6 +106,10 @@ def embedded_head(seed: int = 0, params: SkinParams | None = None, sample_depths
     at = np.array([lm.xyz_mm for lm in ann.landmarks if lm.name in drawn], float)
     skin = grow_skin_to(skull, at, np.array([drawn[n] for n in names if n in drawn]), params or SkinParams(seed=seed))
     over, depth = skin_points_over(skull, skin, pts)
+    placed = _relations(skin, names, pts, drawn, seed)
+    for i, n in enumerate(names):
+        if n in placed and placed[n][0] is not None:
+            over[i], depth[i] = placed[n][0], float(np.linalg.norm(placed[n][0] - pts[i]))
     return Head(
         skull=skull,
         skull_ref=FileRef.of(SKULL_MESH, provenance="embedded skull (YahooJAPAN via Thingiverse 182365, CC BY 3.0)"),
@@ -75,7 +120,26 @@ def embedded_head(seed: int = 0, params: SkinParams | None = None, sample_depths
         drawn_mm=drawn,
         provenance=f"soft-tissue layer grown over the embedded skull from tissue depths drawn with seed {seed}",
         seconds=time.perf_counter() - t0,
+        placed_by={FACIAL_OF[n]: how if p is not None else "no skin hit: the skin over the bone normal"
+                   for n, (p, how) in placed.items()},
     )
+
+
+def _relations(skin, names, pts, drawn, seed) -> dict:
+    """cranial name -> (skin point or None, how) for the table's fixed-direction and relation pairs
+    (place_by_definition); its own RNG stream, so the drawn depths of a seed do not change."""
+    from fitting.tissue import load_table, sample_depths
+
+    table = load_table()
+    rng = np.random.default_rng([seed, 1])
+    out = {}
+    for i, n in enumerate(names):
+        t = table.get(n)
+        if t is None or t.direction == "normal":
+            continue
+        length = drawn[n] if n in drawn else sample_depths(rng, [n], table)[n]
+        out[n] = place_by_definition(skin, n, pts[i], np.asarray(t.direction, float), length, rng)
+    return out
 
 
 def _transformed(mesh: trimesh.Trimesh, matrix) -> trimesh.Trimesh:

@@ -45,6 +45,25 @@ def test_the_depths_are_drawn_per_seed_not_the_table_means(head):
     assert any(abs(head.drawn_mm[n] - table[n].depth_mm) > 0.5 for n in head.drawn_mm)
 
 
+def test_relation_pairs_are_placed_by_their_own_definition(head):
+    """Subnasale, soft zygion and the canthi are not the skin along the bone normal: subnasale and soft zygion
+    are the first skin hit within 15 deg of the table's direction (forward, lateral), a canthus lies on the
+    skin in front of the orbit's opening, medial of ectoconchion (the table's relation)."""
+    bone = {lm.name: np.asarray(lm.xyz_mm) for lm in head.skull_landmarks}
+    _, dist, _ = head.skin.nearest.on_surface(np.array(list(head.skin_points_mm.values())))
+    assert dist.max() < 0.05  # every skin point lies on the skin
+    for facial, cranial, axis in (("subnasale", "anterior_nasal_spine", (1, 0, 0)),
+                                  ("soft_zygion_l", "zygion_l", (0, 1, 0)), ("soft_zygion_r", "zygion_r", (0, -1, 0))):
+        v = head.skin_points_mm[facial] - bone[cranial]
+        assert np.degrees(np.arccos(v @ axis / np.linalg.norm(v))) <= 15.0 + 1e-6, facial
+        assert "first skin hit" in head.placed_by[facial]
+    for side, medial in (("l", -1), ("r", 1)):
+        v = head.skin_points_mm[f"ectocanthion_{side}"] - bone[f"ectoconchion_{side}"]
+        assert v[0] > 2.0 and medial * v[1] > 0, (side, v)  # in front of the rim and medial of it
+        assert "forward (+x) to the skin" in head.placed_by[f"ectocanthion_{side}"]
+    assert "soft_nasion" not in head.placed_by  # thickness pairs stay along the normal
+
+
 def _png_chunks(path):
     data = open(path, "rb").read()
     assert data[:8] == b"\x89PNG\r\n\x1a\n"
