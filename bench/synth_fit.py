@@ -6,7 +6,9 @@ given its generic prior, said so), robust loss as fit_case (Huber).
     .venv/bin/python bench/synth_fit.py [--json] [--seeds 3] [--cameras 8]
 
 Cameras: yaw ±30°, pitch ±15°, roll ±8° from frontal, f35 35–135 mm, 3000 × 4000 px; facial landmarks =
-the skin points over the cranial ones that the depth buffer shows, with 1 px of noise. Prints a table and,
+the head's skin points (over the cranial ones along the bone normal, or by their own definition for the table's
+fixed-direction and relation pairs: synth.heads.place_by_definition) that the depth buffer shows, 1 px of noise.
+Prints a table and,
 last with --json, one JSON object {"cases": N, "overlay_error_pct": {median, p90, max}, "rotation_error_deg":
 {...}, "focal_error_pct": {...}, "focal_at_bound_frac", "per_case": [...]}; overlay error relative to the
 inter-ectocanthion distance of the true projections. Seeds differ from the demo's (config/demo.json).
