@@ -4,6 +4,7 @@
     .venv/bin/python bench/tissue.py --quick --json    # a small run (30 cameras, 60 heads)
     .venv/bin/python bench/tissue.py --train --json    # the population on the TRAINING seeds only
     .venv/bin/python bench/tissue.py --variants --json # generic-pair treatments on the real heads (~1 min)
+    .venv/bin/python bench/tissue.py --train --accuracy-only --set loading=0.3 --json  # a setting's accuracy
 
 Cameras (both parts): 3000 × 4000 px, face width (soft zygion to soft zygion) 200–900 px, yaw ±40°,
 pitch ±20°, roll ±8°, f35 28–200 mm (35 mm-equivalent on the image WIDTH, 36 mm: docs/conventions.md),
@@ -502,8 +503,10 @@ def variants(n_cams: int) -> dict:
     return out
 
 
-def population(n_heads: int, model: TissueModel, seed: int, gen: Generator = Generator(), with_today: bool = True):
-    """The synthetic population's figures: model (per skull and pooled as 'all'), none and today pooled."""
+def population(n_heads: int, model: TissueModel, seed: int, gen: Generator = Generator(), with_today: bool = True,
+               uncertainty: bool = True):
+    """The synthetic population's figures: model (per skull and pooled as 'all'), none and today pooled.
+    uncertainty=False: the overlay and focal errors only (no posterior draws, band or pair-outlier check)."""
     table = tissue.load_table()
     skulls = {"skull-oded": embedded(), "head-bielefeld": bielefeld()[1]}
     rows = {k: [] for k in skulls}
@@ -538,9 +541,10 @@ def population(n_heads: int, model: TissueModel, seed: int, gen: Generator = Gen
             t0, c0 = time.perf_counter(), time.process_time()
             fit = fit_tissue(pri.subset(vis), uv[vis], (W, H), fr, model)
             ms, cpu = (time.perf_counter() - t0) * 1e3, (time.process_time() - c0) * 1e3
-            r = score(fit, cam, sk, iec, uv_true[vis], mc_rng, model=model)
+            r = score(fit, cam, sk, iec, uv_true[vis], mc_rng, uncertainty, model=model)
             r.update(ms=ms, cpu_ms=cpu, lm_names=[facial[i] for i in np.flatnonzero(vis)])
-            r.update(loo_row(fit, pri.subset(vis), uv[vis], fr, model, loo_rng, iec))
+            if uncertainty:
+                r.update(loo_row(fit, pri.subset(vis), uv[vis], fr, model, loo_rng, iec))
             rows[name].append(r)
         if with_today:
             res = run_today(sk.path, sk.transform, cranial, pri.anchor_mm, [j[2] for j in jobs])
@@ -565,6 +569,8 @@ def main(argv=None) -> int:
     ap.add_argument("--cameras", type=int, default=None)
     ap.add_argument("--heads", type=int, default=None)
     ap.add_argument("--no-today", action="store_true", help="skip today's fit (no git worktree)")
+    ap.add_argument("--accuracy-only", action="store_true",
+                    help="with --train: overlay and focal errors only (no uncertainty: minutes less)")
     ap.add_argument("--variants", action="store_true",
                     help="only the real heads' overlay under each generic-pair treatment (leave-one-head-out)")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
@@ -587,7 +593,8 @@ def main(argv=None) -> int:
     if args.variants:
         result["generic_variants"] = variants(n_cams)
     elif args.train:
-        result["population_train"] = population(n_heads, model, SEEDS["population_train"], with_today=False)
+        result["population_train"] = population(n_heads, model, SEEDS["population_train"], with_today=False,
+                                                uncertainty=not args.accuracy_only)
     else:
         result["real_heads"] = real_heads(n_cams, model, not args.no_today)
         result["population"] = population(n_heads, model, SEEDS["population_eval"], with_today=not args.no_today)
