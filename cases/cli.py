@@ -1,6 +1,7 @@
 """`digibot case`: make a case folder from a photograph and a skull, or export its landmarks (docs/case.md).
 
-    digibot case new --photo PHOTO --skull MESH [--face-landmarks FILE] [--skull-landmarks FILE] --out CASE_DIR
+    digibot case new --photo PHOTO --skull MESH [--face-landmarks FILE] [--face-mask MASK] [--skull-landmarks FILE]
+                     --out CASE_DIR
     digibot case export CASE.json [--out-face FILE.csv] [--out-skull FILE.mrk.json|.pp]
 
 Exit 2 for bad input (one line naming the file and the field), 1 for a run that failed on valid input.
@@ -18,6 +19,8 @@ def _parser() -> argparse.ArgumentParser:
     n.add_argument("--photo", required=True, help="the photograph as taken (never rewritten; EXIF read)")
     n.add_argument("--skull", required=True, help="skull mesh PLY/STL/OBJ, mm, in any frame")
     n.add_argument("--face-landmarks", help="CSV name,u,v (px of the photograph), or 68 dlib / 468 MediaPipe points")
+    n.add_argument("--face-mask", help="a face segmentation image of the photograph's size (non-zero = face): "
+                   "the face's outline (a 68/468-point landmark file gives one too)")
     n.add_argument("--skull-landmarks", help="3D Slicer .mrk.json, MeshLab .pp, or the project's .json (mm)")
     n.add_argument("--case-id", help="the case's id (default: the folder's name)")
     n.add_argument("--out", required=True, help="the case folder to write (new, or one this command wrote)")
@@ -43,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
 def _new(a) -> int:
     from cases.new import make_case
 
-    made = make_case(a.photo, a.skull, a.out, a.face_landmarks, a.skull_landmarks, a.case_id)
+    made = make_case(a.photo, a.skull, a.out, a.face_landmarks, a.skull_landmarks, a.case_id, a.face_mask)
     c = made.case
     print(f"case {c.case_id}: {len(c.skull_landmarks)} cranial, {len(c.face_landmarks)} facial landmarks -> "
           f"{made.path}")

@@ -45,6 +45,7 @@ class Read2D(NamedTuple):
     convention: str
     upright: bool
     dropped: list[str]
+    raw_xy: tuple = ()  # a detector file's points in its order ((x, y) px), for the face outline (cases/outline_io.py)
 
 
 def _text(path: Path) -> str:
@@ -97,7 +98,7 @@ def read_2d(path: str | Path) -> Read2D:
     convention, table = BY_COUNT[len(rows)]
     xy = [(_float(path, i, "x", r[0]), _float(path, i, "y", r[1] if len(r) > 1 else "")) for i, r in rows]
     pts = [Point2D(name, *xy[k]) for k, name in sorted(table.items())]
-    return _known(path, pts, convention, upright)
+    return _known(path, pts, convention, upright)._replace(raw_xy=tuple(xy))
 
 
 def _is_name(s: str) -> bool:

@@ -45,18 +45,42 @@ def _skull_points(skull: Path, skull_landmarks: Optional[Path]) -> tuple[list[la
     return [], Origin()  # none: the frame comes from the surface (ICP), the examiner places the landmarks
 
 
-def _face(path: Optional[Path], cam, w: int, h: int) -> tuple[list[Landmark2D], list[str]]:
+def _face(path: Optional[Path], cam, w: int, h: int) -> tuple[list[Landmark2D], list[str], list]:
+    """The facial landmarks, notes, and the face outline a detector file's contour points give."""
     if path is None:
-        return [], []
+        return [], [], []
     got = landmark_io.read_2d(path)
     pts = got.points
+    outline = _detector_outline(path, got, cam, w, h)
     notes = [f"{path.name}: dropped {', '.join(got.dropped)} (names this version does not know)"] if got.dropped else []
     if got.upright and cam.orientation != 1:
         pts = [_to_stored(p, cam.orientation, w, h) for p in pts]
         notes.append(f"{path.name}: picked on the upright picture; moved to the original's pixels")
     kind = "import" if got.convention == "csv" else "detector"
     src = f"inputs/{path.name}" + ("" if kind == "import" else f" ({got.convention} points, cases/face_maps.py)")
-    return [Landmark2D(name=p.name, uv_px=(p.u, p.v), origin=Origin(kind=kind, source=src)) for p in pts], notes
+    faces = [Landmark2D(name=p.name, uv_px=(p.u, p.v), origin=Origin(kind=kind, source=src)) for p in pts]
+    return faces, notes, outline
+
+
+def _detector_outline(path: Path, got, cam, w: int, h: int) -> list:
+    """The jaw / cheek (/ forehead) polylines of a detector file (cases/outline_io.py), in the original's px."""
+    from cases import outline_io
+
+    if got.convention == "csv" or not got.raw_xy:
+        return []
+    xy = [(u, v) for u, v in got.raw_xy]
+    if got.upright and cam.orientation != 1:
+        xy = [(q.u, q.v) for q in (_to_stored(landmark_io.Point2D("", u, v), cam.orientation, w, h) for u, v in xy)]
+    return outline_io.from_detector(np.array(xy), f"inputs/{path.name} ({got.convention} contour)")
+
+
+def _mask_outline(path: Optional[Path], w: int, h: int) -> list:
+    """The polylines of a face mask image (cases/outline_io.py), of the original photograph's size."""
+    from cases import outline_io
+
+    if path is None:
+        return []
+    return outline_io.from_mask(outline_io.read_mask(path, (w, h)), f"inputs/{path.name} (mask)")
 
 
 def _frame(mesh, pts: list[landmark_io.Point3D]) -> frame.Frame:
@@ -89,8 +113,10 @@ def _to_stored(p: landmark_io.Point2D, orientation: int, w: int, h: int) -> land
 
 
 def make_case(photo: str | Path, skull: str | Path, out: str | Path, face_landmarks: str | Path | None = None,
-              skull_landmarks: str | Path | None = None, case_id: str | None = None) -> Made:
-    """Write `out`/case.json with the photograph, the skull (in the anatomical frame) and the landmarks.
+              skull_landmarks: str | Path | None = None, case_id: str | None = None,
+              face_mask: str | Path | None = None) -> Made:
+    """Write `out`/case.json with the photograph, the skull (in the anatomical frame) and the landmarks; the
+    face outline from a detector landmark file's contour and from `face_mask` (a segmentation, non-zero = face).
     ValueError (one line naming the file and field) for bad input; nothing is written then."""
     from digibot.imageio import check_budget, image_size
     from processing.mesh import load_mesh
@@ -98,6 +124,7 @@ def make_case(photo: str | Path, skull: str | Path, out: str | Path, face_landma
     photo, skull, out = Path(photo), Path(skull), Path(out)
     face_landmarks = Path(face_landmarks) if face_landmarks else None
     skull_landmarks = Path(skull_landmarks) if skull_landmarks else None
+    face_mask = Path(face_mask) if face_mask else None
     folder = OutputFolder(out, COMMAND)
     folder.check_root()
     w, h = image_size(photo)
@@ -106,17 +133,18 @@ def make_case(photo: str | Path, skull: str | Path, out: str | Path, face_landma
     mesh = load_mesh(skull)
     pts, origin = _skull_points(skull, skull_landmarks)
     fr = _frame(mesh, pts)
-    faces, notes = _face(face_landmarks, cam, w, h)
+    faces, notes, outline = _face(face_landmarks, cam, w, h)
+    outline += _mask_outline(face_mask, w, h)
     faces, unpaired = _paired(faces, {p.name for p in pts})
     if unpaired:
         notes.append(f"left out (no cranial counterpart on this skull; kept in inputs/): {', '.join(unpaired)}")
     photo_name = "photo" + photo.suffix.lower()
     given = f"inputs/{skull.name}"
-    copies = {f"inputs/{p.name}": p for p in (face_landmarks, skull_landmarks) if p is not None}
+    copies = {f"inputs/{p.name}": p for p in (face_landmarks, skull_landmarks, face_mask) if p is not None}
     if len({given, *copies}) < 1 + len(copies):
         raise ValueError(f"{skull.name}: the skull and a landmark file have the same name; rename one")
     names = [CASE_FILE, SKULL_FILE, photo_name, given, *copies]
-    folder.claim(names, [photo, skull, face_landmarks, skull_landmarks])
+    folder.claim(names, [photo, skull, face_landmarks, skull_landmarks, face_mask])
 
     moved = mesh.copy()
     moved.apply_transform(fr.matrix)
@@ -138,7 +166,8 @@ def make_case(photo: str | Path, skull: str | Path, out: str | Path, face_landma
         skull_landmarks=skull_lms,
         photo=Photo(original=FileRef.of(out / photo_name, provenance=str(photo)).model_copy(
                         update={"path": photo_name}),
-                    width_px=w, height_px=h, chain=[step] if step else [], focal=prior, camera=cam),
+                    width_px=w, height_px=h, chain=[step] if step else [], focal=prior, camera=cam,
+                    outline=outline),
         face_landmarks=faces)
     case.save(out / CASE_FILE)
     folder.record([out / n for n in names])
@@ -146,4 +175,7 @@ def make_case(photo: str | Path, skull: str | Path, out: str | Path, face_landma
     if not skull_lms:
         notes.append("no cranial landmarks: place them on skull.ply (in the anatomical frame) before `digibot fit`")
     notes.append(f"focal prior: {prior.note}")
+    if outline:
+        notes.append("face outline: " + ", ".join(f"{o.label} ({len(o.points_px)} points, {o.source})"
+                                                   for o in outline))
     return Made(case, out / CASE_FILE, notes)

@@ -88,6 +88,13 @@ def _case_2_to_3(doc: dict) -> dict:
     return doc
 
 
+@migration("Case", 3)
+def _case_3_to_4(doc: dict) -> dict:
+    """Version 4 added `photo.outline`, the face's outline polylines (default none: the fit uses the
+    landmarks only, as every version-3 fit did)."""
+    return doc
+
+
 @migration("FitResult", 1)
 def _fit_1_to_2(doc: dict) -> dict:
     """Version 2 added `loss`, `warnings`, `case_digest`, `case_inputs`, `opened_files`, the tissue model's

@@ -25,7 +25,7 @@ from digibot import migrations
 from digibot.landmark_names import CRANIAL, FACIAL
 
 SCHEMA_VERSION = 1  # LevelRecord
-CASE_SCHEMA_VERSION = 3  # 2 added photo.landmarks_only; 3 landmark origins, skull frame, EXIF (migrations.py)
+CASE_SCHEMA_VERSION = 4  # 2 landmarks_only; 3 landmark origins, skull frame, EXIF; 4 photo.outline (migrations.py)
 
 
 class Strict(BaseModel):
@@ -236,6 +236,37 @@ class CameraExif(Strict):
 
 MAX_PHOTO_PX = 100_000  # per side; larger is a corrupt header or a typo, not a photograph
 
+OUTLINE_LABELS = ("jaw", "cheek_l", "cheek_r", "forehead")
+OUTLINE_SOURCES = ("detector", "segmentation", "examiner", "synthetic")
+
+
+class OutlinePolyline(Strict):
+    """One labelled stretch of the face's outline against the background: ordered points in px of the
+    ORIGINAL photograph (like the landmarks), each with its placement SD (docs/case.md)."""
+
+    label: Literal[OUTLINE_LABELS] = Field(description="jaw, cheek_l, cheek_r (the subject's sides) or forehead")
+    points_px: list[Annotated[tuple[float, float], Finite]] = Field(min_length=2, description="(u, v) px, in order")
+    sd_px: float | list[float] = Field(description="placement SD of each point, px: one number for all, or one "
+                                       "per point")
+    source: Literal[OUTLINE_SOURCES] = Field(description="detector, segmentation, examiner (synthetic: rendered)")
+    detail: str = Field("", description="the detector or segmentation and its version, or the imported file")
+
+    @model_validator(mode="after")
+    def _sds(self):
+        sds = [self.sd_px] if isinstance(self.sd_px, (int, float)) else list(self.sd_px)
+        if not isinstance(self.sd_px, (int, float)) and len(sds) != len(self.points_px):
+            raise ValueError(f"sd_px: {len(sds)} SDs for {len(self.points_px)} points: give one, or one per point")
+        for i, s in enumerate(sds):
+            if not (math.isfinite(s) and s > 0):
+                raise ValueError(f"sd_px[{i}] is {s}: a placement SD must be > 0 px")
+        return self
+
+    def sds(self) -> list[float]:
+        """The SD of each point, px (len(points_px))."""
+        if isinstance(self.sd_px, (int, float)):
+            return [float(self.sd_px)] * len(self.points_px)
+        return [float(s) for s in self.sd_px]
+
 
 class Photo(Strict):
     """The photograph as taken (`original`: every pixel coordinate of a case and of its fit is in ITS
@@ -251,6 +282,8 @@ class Photo(Strict):
                                  "uses the landmarks and the stated size; the report says so")
     focal: FocalPrior = Field(default_factory=FocalPrior)
     camera: Optional[CameraExif] = Field(None, description="what the photograph's EXIF says (cases/exif.py)")
+    outline: list[OutlinePolyline] = Field(default_factory=list, description="the face's outline against the "
+                                           "background (jaw, cheeks, forehead), px of the original photograph")
 
 
 class SkullRef(FileRef):
@@ -285,7 +318,7 @@ class SkullRef(FileRef):
 class Case(Strict):
     """One case: the skull and its landmarks, the photograph and its landmarks, tissue overrides, truth if synthetic."""
 
-    schema_version: Literal[3] = CASE_SCHEMA_VERSION
+    schema_version: Literal[4] = CASE_SCHEMA_VERSION
     case_id: str = Field(min_length=1)
     skull: SkullRef = Field(description="skull mesh (PLY/OBJ/STL) in the skull frame, mm")
     skull_landmarks: list[Landmark3D]
@@ -322,6 +355,7 @@ class Case(Strict):
                     f"face_landmarks[{i}] '{lm.name}' at ({u:.1f}, {v:.1f}) px lies outside the "
                     f"{self.photo.width_px}×{self.photo.height_px} photograph"
                 )
+        _outline_inside(self.photo)
         return self
 
     @classmethod
@@ -332,6 +366,16 @@ class Case(Strict):
     def save(self, path: str | Path) -> None:
         """Write the file atomically, at the current schema version."""
         save_json(self, path)
+
+
+def _outline_inside(photo: Photo) -> None:
+    """Every outline point lies on the photograph (its pixels' outer edges included)."""
+    w, h = photo.width_px, photo.height_px
+    for i, line in enumerate(photo.outline):
+        for j, (u, v) in enumerate(line.points_px):
+            if not (-0.5 <= u <= w - 0.5 and -0.5 <= v <= h - 0.5):
+                raise ValueError(f"photo.outline[{i}] ({line.label}).points_px[{j}] at ({u:.1f}, {v:.1f}) px lies "
+                                 f"outside the {w}×{h} photograph")
 
 
 # Skull landmarks span 20–250 mm on any skull; far outside, the file is not in mm.

@@ -16,7 +16,7 @@ def test_the_schema_validates_a_stored_case_and_refuses_a_bad_one():
     import jsonschema
 
     schema = json.loads(schema_doc.DOC.read_text())
-    case = json.loads((schema_doc.DOC.parents[1] / "tests" / "data" / "schemas" / "Case-v3.json").read_text())
+    case = json.loads((schema_doc.DOC.parents[1] / "tests" / "data" / "schemas" / "Case-v4.json").read_text())
     jsonschema.validate(case, schema)
     case["face_landmarks"][0]["uv_px"] = "12,34"
     try:
@@ -31,6 +31,6 @@ def test_the_case_page_describes_every_field():
     schema = schema_doc.case_json_schema()
     for name in schema["properties"]:
         assert f"`{name}" in page, f"docs/case.md does not describe the case field {name}"
-    for model in ("Photo", "SkullRef", "FocalPrior", "Origin", "CameraExif"):
+    for model in ("Photo", "SkullRef", "FocalPrior", "Origin", "CameraExif", "OutlinePolyline"):
         for name in schema["$defs"][model]["properties"]:
             assert name in page, f"docs/case.md does not describe {model}.{name}"

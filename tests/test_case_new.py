@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from cases import frame, landmark_io
 from digibot import paths
-from digibot.schemas import Case, sha256_file
+from digibot.schemas import CASE_SCHEMA_VERSION, Case, sha256_file
 from fitting.landmarks import embedded_skull_landmarks
 from test_badinput_common import Snapshot, assert_user_error, cli
 
@@ -166,7 +166,7 @@ def test_bad_landmark_file_is_one_line_and_nothing_is_written(tmp_path, capsys):
 def test_an_old_case_file_loads_with_unknown_origins():
     old = Path(__file__).parent / "data" / "schemas" / "Case-v2.json"
     case = Case.load(old)
-    assert case.schema_version == 3
+    assert case.schema_version == CASE_SCHEMA_VERSION
     assert all(lm.origin.kind == "unknown" and not lm.origin.moved for lm in case.skull_landmarks + case.face_landmarks)
     assert case.skull.frame_transform is None and case.photo.camera is None
 
