@@ -27,6 +27,9 @@ def _parser() -> argparse.ArgumentParser:
                     help="loss: auto (default) = huber with the tissue model, least squares (none) with --no-tissue "
                          "or with a solver that has no robust loss; huber and cauchy need --solver exact")
     ap.add_argument("--seed", type=int, default=None, help="seed of the stochastic solver (ga only; default 0)")
+    ap.add_argument("--outline", choices=["on", "off"], default=None,
+                    help="the face outline (photo.outline) as a term of the tissue fit; default off "
+                         "(docs/fitting.md: measured, not better on the training population)")
     return ap
 
 
@@ -66,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
         outputs.refuse_inputs({"--out": a.out}, [a.case, *outputs.case_files(case, a.case)])
         check_photo(case.photo, case_dir(a.case))
         res = fit_case(case, solver=a.solver, use_tissue=not a.no_tissue, robust=a.robust,
-                       base_dir=case_dir(a.case), seed=a.seed)
+                       base_dir=case_dir(a.case), seed=a.seed, outline=a.outline)
     except FitFailed as e:
         print(f"digibot fit: {_once(a.case, e)}", file=sys.stderr)
         return 1

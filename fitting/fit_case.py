@@ -124,12 +124,20 @@ def tissue_offsets(case: Case, pairs, mesh):
 
 
 def fit_case(case: Case, solver: str = "exact", use_tissue: bool = True, robust: str | None = "auto",
-             base_dir: str | Path | None = None, seed: int | None = None, mesh=None) -> FitResult:
+             base_dir: str | Path | None = None, seed: int | None = None, mesh=None,
+             outline: str | None = None) -> FitResult:
     """robust: 'huber', 'cauchy', None or 'none' (plain least squares) or 'auto': TISSUE_LOSS with the
     tissue model, plain least squares without it (bone as it is: no model error to be robust against),
     or whatever the solver supports (the paper's solvers minimize least squares only). A loss or seed
     the solver does not support is a ValueError. base_dir: where the case's relative paths start
-    (digibot.paths.case_dir of the case file)."""
+    (digibot.paths.case_dir of the case file). outline: 'on' / 'off' the face outline's term of the tissue fit
+    (default fitting.outline.DEFAULT_MODE); 'on' needs the tissue model and the exact solver."""
+    from fitting.outline import DEFAULT_MODE, model_settings
+
+    outline = outline or DEFAULT_MODE
+    model_settings(outline)  # an unknown mode is a ValueError before any work
+    if outline == "on" and not (use_tissue and solver == "exact"):
+        raise ValueError("--outline on needs the tissue model and --solver exact (the MAP tissue fit)")
     robust = resolve_loss(solver, robust, TISSUE_LOSS if use_tissue else None)
     check_supported(solver, robust, seed)
     pairs = pairs_of(case)
@@ -149,7 +157,7 @@ def fit_case(case: Case, solver: str = "exact", use_tissue: bool = True, robust:
         # --- tissue-model hook: the MAP fit of fitting/tissue_case.py is the default of `digibot fit` ---
         from fitting.tissue_case import fit_tissue_case
 
-        tissue_fit = fit_tissue_case(case, pairs, mesh, robust)
+        tissue_fit = fit_tissue_case(case, pairs, mesh, robust, outline)
         fit, X, depths, missing = tissue_fit.fit, tissue_fit.skin_mm, tissue_fit.depths_mm, tissue_fit.missing
         fit.loss = robust or "none"
         prior_depths = tissue_fit.prior_depths_mm

@@ -51,8 +51,9 @@ def model_for(robust: str | None) -> TissueModel:
     return TissueModel()
 
 
-def fit_tissue_case(case, pairs, mesh, robust: str | None = "huber") -> CaseTissueFit:
-    """The MAP tissue fit of a case's pairs (fitting.landmarks.Pair list) on its skull mesh."""
+def fit_tissue_case(case, pairs, mesh, robust: str | None = "huber", outline: str = "off") -> CaseTissueFit:
+    """The MAP tissue fit of a case's pairs (fitting.landmarks.Pair list) on its skull mesh; outline 'on': with
+    the face outline's term (fitting/outline.py)."""
     from fitting import tissue
     from fitting.solve import focal_range_px
     from fitting.tissue_check import focal_at_bound
@@ -73,10 +74,12 @@ def fit_tissue_case(case, pairs, mesh, robust: str | None = "huber") -> CaseTiss
     check_inputs(X, uv, size, cranial)  # the solvers' own checks (count, coplanarity, inside the image)
     model = model_for(robust)
     fr = focal_range_px(photo.focal, photo.width_px)
-    tf = fit_tissue(pri, uv, size, fr, model)
+    from fitting import outline as ol  # the outline hook: a term, and its settings in model_id
+
+    tf = fit_tissue(pri, uv, size, fr, model, outline=ol.case_term(case, mesh, pri) if outline == "on" else None)
     fit = to_fit(tf, uv, fr, focal_at_bound(tf, fr, model))
     return CaseTissueFit(fit, tf.skin_mm, [float(d) for d in tf.depths_mm], missing,
-                         model_id(table_all, model, pairs=table_pairs), tf,
+                         model_id(table_all, model, ol.model_settings(outline), pairs=table_pairs), tf,
                          [float(table_all[c].depth_mm) for c in cranial], pri, uv, fr, model)
 
 

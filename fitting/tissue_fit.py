@@ -196,6 +196,7 @@ class _Problem:
         self.lat = np.radians(pri.angle_sd_deg) * np.hypot(pri.depth_mm, pri.sd_mm)
         self.c = centre
         self.uvcT = np.concatenate((uv[:, 0] - cx, uv[:, 1] - cy))
+        self.outline = None  # an optional residual block on the global unknowns (fitting/outline.py OutlineTerm)
 
     def skin(self, th):
         """Depths (n,), the direction vectors (n, 3) and skin points (n, 3) at θ."""
@@ -228,6 +229,8 @@ class _Problem:
         loc = th[8:]
         dphi = (th[6] - self.phi0) / self.s_phi
         cost = float(huber.sum() + th[7] ** 2 + loc @ loc + dphi * dphi)
+        ob = None if self.outline is None else self.outline.block(R, th, T, f, jac)  # the outline term
+        cost += 0.0 if ob is None else ob[0]
         if not jac:
             return cost, None
         sw = np.where(out, np.sqrt(k / np.maximum(en, 1e-300)), 1.0)
@@ -250,7 +253,7 @@ class _Problem:
         L[:, 0, 0], L[:, 1, 0] = du[0] * self.ge, dv[0] * self.ge
         L[:, 0, 1:], L[:, 1, 1:] = du[1:].T, dv[1:].T
         w = (sw * self.isd)[:, None, None]  # whitening × the Huber (IRLS) weight
-        return cost, (r_img * sw[:, None], G * w, L * w, G, L)
+        return cost, (r_img * sw[:, None], G * w, L * w, G, L, ob)
 
     def normal_equations(self, th, blocks):
         """U (8, 8), W (n, 8, 3), V (n, 3, 3), g (8,), h (n, 3): the Gauss–Newton system with priors."""
@@ -266,6 +269,9 @@ class _Problem:
         g[7] += th[7]
         g[6] += (th[6] - self.phi0) / self.s_phi ** 2
         h = (Lt @ r[:, :, None])[:, :, 0] + th[8:].reshape(self.n, 3)
+        if blocks[5] is not None:  # the outline term: global unknowns only
+            U += blocks[5][2].T @ blocks[5][2]
+            g += blocks[5][2].T @ blocks[5][1]
         return U, W, V, g, h
 
 
@@ -322,12 +328,13 @@ def _lm(prob: _Problem, R, th, max_iter=MAX_ITER):
 
 
 def fit_tissue(pri: PairPriors, uv_px, image_size, focal_range_px, model: TissueModel = TissueModel(),
-               sd_px=None, start=None, principal_point_px=None) -> TissueFit:
+               sd_px=None, start=None, principal_point_px=None, outline=None) -> TissueFit:
     """The MAP soft-tissue fit of one photograph (module docstring).
 
     pri: the n pairs' priors; uv_px (n, 2) the facial landmarks; image_size (W, H) px; focal_range_px
     (lo, hi) px (lo == hi: a known focal length, EXIF); sd_px (n,) placement SDs (default
-    model.placement_sd_px); start: (R, t, f) or None (the exact solver on the mean skin points)."""
+    model.placement_sd_px); start: (R, t, f) or None (the exact solver on the mean skin points); outline: a
+    fitting.outline.OutlineTerm (the face's outline as a residual block) or None."""
     t0 = time.perf_counter()
     uv = np.asarray(uv_px, float)
     n = len(uv)
@@ -352,6 +359,14 @@ def fit_tissue(pri: PairPriors, uv_px, image_size, focal_range_px, model: Tissue
     th = np.zeros(8 + 3 * n)
     T0 = R @ c + t
     th[3:7] = f * T0[0] / T0[2], f * T0[1] / T0[2], math.log(f / T0[2]), math.log(f)
+    if outline is not None:  # the landmarks' fit first; the outline's correspondences follow the camera after
+        R, th = _lm(prob, R, th)[:2]
+        outline.bind(c, cx, cy, model.loading)
+        prob.outline = outline
+        for _ in range(outline.rounds - 1):
+            outline.associate(R, th, centroid_T(th), math.exp(th[6]))
+            R, th = _lm(prob, R, th)[:2]
+        outline.associate(R, th, centroid_T(th), math.exp(th[6]))
     R, th, blocks, converged, iters = _lm(prob, R, th)
     if blocks is None:
         raise ValueError("the starting camera has landmarks behind it: no tissue fit")
