@@ -33,18 +33,19 @@ LABELS = ("jaw", "cheek_l", "cheek_r", "forehead")
 
 @dataclass(frozen=True)
 class OutlineSettings:
-    """The outline term's settings (in model_id). Chosen a priori, not tuned on a test head (docs/fitting.md)."""
+    """The outline term's settings (in model_id). The SDs are a priori; rounds, mesh_faces and max_points were
+    set for speed on the training population (bench/outline.py --train, seed 1000), never on a test head."""
 
     effective_points: float = 8.0  # the outline's errors are correlated along it: it weighs as this many points
     gap_sd_mm: float = 10.0  # inside: the tissue the pairs do not see (module docstring), a priori
     huber_k: float = 2.5  # in SDs
     kernel_mm: float = 25.0  # Gaussian kernel of the depth interpolation between the pairs' anchors
-    max_points: int = 60  # face outline points used (resampled by arc length over all polylines)
+    max_points: int = 40  # face outline points used (resampled by arc length over all polylines)
     reach_px: float = 150.0  # how far along each outline normal the grown skull's silhouette is looked for
     below_menton_mm: float = 15.0  # the face box (face_box)
     above_glabella_mm: float = 35.0
-    rounds: int = 4  # associate-then-fit rounds: the silhouette's rim slides as the camera moves
-    mesh_faces: int = 4000  # the skull is decimated to about this many faces for the term
+    rounds: int = 2  # associate-then-fit rounds: the silhouette's rim slides as the camera moves
+    mesh_faces: int = 2500  # the skull is decimated to about this many faces for the term
 
     def as_dict(self) -> dict:
         """Plain dict of the settings (model_id)."""
@@ -68,7 +69,7 @@ def in_box(V: np.ndarray, box, margin_mm: float = 0.0) -> np.ndarray:
     return (V[:, 0] > x0 + margin_mm) & (V[:, 2] > z0 + margin_mm) & (V[:, 2] < z1 - margin_mm)
 
 
-def crop(V: np.ndarray, F: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _crop(V: np.ndarray, F: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The mesh (V (m, 3), F (k, 3)) restricted to the faces whose three vertices are kept."""
     F = F[keep[F].all(axis=1)]
     used = np.zeros(len(V), bool)
@@ -128,7 +129,7 @@ def grow(V: np.ndarray, F: np.ndarray, landmarks: dict, anchors_mm: np.ndarray, 
          sd_mm: np.ndarray, settings: OutlineSettings = OutlineSettings()) -> GrownSkull:
     """The skull mesh (V (m, 3), F (k, 3), skull frame) cropped to the face box and decimated, with the pairs'
     depth means and SDs (anchors (n, 3)) interpolated to each vertex by a Gaussian kernel (the SD as an RMS)."""
-    Vc, Fc = crop(np.asarray(V, float), np.asarray(F), in_box(np.asarray(V, float), face_box(landmarks, settings)))
+    Vc, Fc = _crop(np.asarray(V, float), np.asarray(F), in_box(np.asarray(V, float), face_box(landmarks, settings)))
     if len(Fc) > settings.mesh_faces:
         import fast_simplification
 
@@ -178,7 +179,7 @@ class OutlineTerm:
                  settings: OutlineSettings = OutlineSettings()):
         self.g, self.q, self.n, self.sd_q = skull, np.asarray(q_px, float), np.asarray(n_px, float), sd_px
         self.set = settings
-        self.rounds = settings.rounds  # associate-then-fit rounds (fitting.tissue_fit.fit_tissue)
+        self.weight = 1.0  # the term's weight (1: as its SDs say)
         self.idx = np.zeros(0, int)  # the grown vertex associated with each kept outline point
         self.keep = np.zeros(0, int)  # the outline points with a silhouette crossing nearby
         self.offset = np.zeros(0)  # px: the crossing's distance minus the rim vertex's, at the association
@@ -243,6 +244,16 @@ class OutlineTerm:
         corr = math.sqrt(max(len(self.keep) / self.set.effective_points, 1.0))
         self.s_out, self.s_in = np.sqrt(s2) * corr, np.sqrt(s2 + (self.set.gap_sd_mm * dn) ** 2) * corr
 
+    def rounds_fit(self, lm, R: np.ndarray, th: np.ndarray, centroid_T):
+        """Associate-then-fit rounds from the landmarks' fit (R, θ): lm(R, θ) -> (R, θ) is the MAP fit's LM with
+        this term in it; the correspondences follow the camera. Leaves the term associated at the returned
+        camera (the caller's last LM run and its Laplace posterior use that association)."""
+        for _ in range(self.set.rounds - 1):
+            self.associate(R, th, centroid_T(th), math.exp(th[6]))
+            R, th = lm(R, th)
+        self.associate(R, th, centroid_T(th), math.exp(th[6]))
+        return R, th
+
     def _dn(self, R, P, f, i, n):
         """n_jᵀ ∂π/∂d (k,): px per mm of depth along each grown vertex's normal (P (k, 3) camera frame)."""
         A = self.g.N[i] @ R.T
@@ -267,7 +278,7 @@ class OutlineTerm:
         kk = self.set.huber_k
         a = np.abs(e)
         out = a > kk
-        cost = float(np.where(out, 2 * kk * a - kk * kk, e * e).sum())
+        cost = float(np.where(out, 2 * kk * a - kk * kk, e * e).sum()) * self.weight
         if not jac:
             return cost, None, None
         sw = np.where(out, np.sqrt(kk / np.maximum(a, 1e-300)), 1.0)
@@ -280,24 +291,25 @@ class OutlineTerm:
         G[:, 5] = -(Jn[:, 3:6] @ T)
         G[:, 6] = Jn[:, 6] * f + Jn[:, 5] * T[2]
         G[:, 7] = self._dn(R, Y + T, f, i, n) * g.sd_mm[i] * self.lam
-        w = (sw / s)[:, None]
-        return cost, e * sw, G * w
+        w = (sw / s)[:, None] * math.sqrt(self.weight)
+        return cost, e * sw * math.sqrt(self.weight), G * w
 
 
 # ---------------------------------------------------------------- the outline of a skin mesh (synthetic photos)
 
 
 def skin_outline(V: np.ndarray, F: np.ndarray, cam, landmarks: dict, n_points: int = 200,
-                 settings: OutlineSettings = OutlineSettings()):
+                 settings: OutlineSettings = OutlineSettings(), crop: bool = True):
     """The face outline a photograph of a skin mesh (V (m, 3), F (k, 3), skull frame) shows through cam
     (fitting.uncertainty.Camera): the silhouette of the skin in the face box (face_box, from the SKULL's
-    landmarks), n_points by arc length, without the points on the box's cut planes, labelled by where their
-    rim vertex lies (below the gonia: jaw; above the nasion: forehead; else the cheek on its side).
+    landmarks; crop False: the mesh is that region already), n_points by arc length, without the points on the
+    box's cut planes, labelled by where their rim vertex lies (below the gonia: jaw; above the nasion: forehead; else the cheek on its side).
     Returns [(label, (p, 2) px in contour order)], one per unbroken run of a label."""
     from fitting import uncertainty as unc
 
     box = face_box(landmarks, settings)
-    Vc, Fc = crop(np.asarray(V, float), np.asarray(F), in_box(np.asarray(V, float), box))
+    V, F = np.asarray(V, float), np.asarray(F)
+    Vc, Fc = _crop(V, F, in_box(V, box)) if crop else (V, F)
     uv = cam.project(Vc)
     lo = np.floor(uv.min(axis=0) - 10).astype(int)
     hi = np.ceil(uv.max(axis=0) + 10).astype(int)

@@ -363,10 +363,7 @@ def fit_tissue(pri: PairPriors, uv_px, image_size, focal_range_px, model: Tissue
         R, th = _lm(prob, R, th)[:2]
         outline.bind(c, cx, cy, model.loading)
         prob.outline = outline
-        for _ in range(outline.rounds - 1):
-            outline.associate(R, th, centroid_T(th), math.exp(th[6]))
-            R, th = _lm(prob, R, th)[:2]
-        outline.associate(R, th, centroid_T(th), math.exp(th[6]))
+        R, th = outline.rounds_fit(lambda R_, th_: _lm(prob, R_, th_)[:2], R, th, centroid_T)
     R, th, blocks, converged, iters = _lm(prob, R, th)
     if blocks is None:
         raise ValueError("the starting camera has landmarks behind it: no tissue fit")
