@@ -303,7 +303,8 @@ def skin_outline(V: np.ndarray, F: np.ndarray, cam, landmarks: dict, n_points: i
     """The face outline a photograph of a skin mesh (V (m, 3), F (k, 3), skull frame) shows through cam
     (fitting.uncertainty.Camera): the silhouette of the skin in the face box (face_box, from the SKULL's
     landmarks; crop False: the mesh is that region already), n_points by arc length, without the points on the
-    box's cut planes, labelled by where their rim vertex lies (below the gonia: jaw; above the nasion: forehead; else the cheek on its side).
+    box's cut planes, labelled by where their rim vertex lies (below the gonia: jaw; above the nasion: forehead;
+    else the cheek on its side).
     Returns [(label, (p, 2) px in contour order)], one per unbroken run of a label."""
     from fitting import uncertainty as unc
 

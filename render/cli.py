@@ -17,8 +17,8 @@ from digibot.outputs import OutputFolder, case_files
 from digibot.schemas import Case, FitResult
 
 # every file render_case writes into its folder (digibot/outputs.py: an output folder's manifest)
-RENDER_FILES = ("overlay.png", "outline.png", "fade.gif", "sweep_horizontal.gif", "sweep_vertical.gif",
-                "contact_sheet.png", "report.html")
+RENDER_FILES = ("overlay.png", "outline.png", "uncertainty.png", "fade.gif", "sweep_horizontal.gif",
+                "sweep_vertical.gif", "contact_sheet.png", "report.html")
 
 
 @dataclass
@@ -67,6 +67,10 @@ def render_case(
     files = {"overlay": write_png(out / "overlay.png", overlay), "outline": write_png(out / "outline.png", outline)}
     times["overlay and outline"] = time.perf_counter() - t1
     t1 = time.perf_counter()
+    unc_img, band_note = sup.uncertainty(alpha)
+    files["uncertainty"] = write_png(out / "uncertainty.png", unc_img)
+    times["uncertainty band and ellipses"] = time.perf_counter() - t1
+    t1 = time.perf_counter()
     files["fade"] = views.write_gif(views.fade_frames(sup.photo, sup.skull), out / "fade.gif")
     for axis in ("horizontal", "vertical"):
         frames = views.sweep_frames(sup.photo, sup.skull, axis)
@@ -87,6 +91,10 @@ def render_case(
                       "the fitted camera (tissue offsets included); yellow: residual vectors", css_id="overlay"),
         report.Figure("Outline: skull silhouette (red) and edges (yellow) over the photograph",
                       report.png_bytes(views.downscale(outline, 1600)), css_id="outline"),
+        report.Figure("Uncertainty: 95 % band about the skull's outline, 95 % ellipse per landmark",
+                      report.png_bytes(views.downscale(unc_img, 1600)), css_id="uncertainty",
+                      caption=band_note or "cyan: where the skull's outline lies under the camera posterior "
+                      "(95 %); orange: where each cranial landmark, with its tissue, projects (95 %)"),
         report.Figure("Contact sheet: fade and sweeps", files["contact_sheet"].read_bytes(), css_id="sheet"),
         report.Figure("Fade face → skull → face", files["fade"].read_bytes(), "image/gif", css_id="fade"),
         report.Figure("Horizontal sweep", files["sweep_horizontal"].read_bytes(), "image/gif", css_id="sweep-h"),

@@ -319,7 +319,7 @@ class Superimposition:
             self.photo = _check_photo(photo, (self.camera.height_px, self.camera.width_px))
         except ValueError as e:  # name the file when it came from the case
             raise ValueError(f"{source}: {e}" if source is not None else str(e)) from e
-        self.mesh = mesh
+        self.mesh, self.chain = mesh, chain
         self.skull = render_skull(mesh, self.camera)
         pairs = landmark_pairs(case, fit)
         self.pairs = _map_pairs(chain, pairs) if chain else pairs
@@ -338,3 +338,12 @@ class Superimposition:
         """The skull's silhouette and edges over the photograph: RGB (H, W, 3)."""
         img = outline(self.photo, self.skull)
         return draw_landmarks(img, self.pairs, labels=False) if landmarks else img
+
+    def uncertainty(self, alpha: float = 0.5) -> tuple[np.ndarray, str]:
+        """The overlay with the 95 % band about the skull's outline and each landmark's 95 % ellipse
+        (render/uncertainty.py): RGB (H, W, 3), and a note where the fit has no band (else empty)."""
+        from render import uncertainty as U
+
+        polys, note = U.polygons(self.fit, self.mesh.vertices, self.mesh.faces, self.chain)
+        img = U.draw(compose(self.photo, self.skull, alpha), polys)
+        return U.legend(img, note, U.largest_ellipse_px(polys)), note

@@ -265,6 +265,7 @@ def build_html(inp: ReportInputs) -> str:
     parts.append("<p>From the Jacobian at the solution, σ²(JᵀJ)⁻¹ with σ² the residual variance. With few "
                  "landmarks on a face of little depth, focal length and distance trade off: read the overlay, "
                  "not the focal length alone.</p>")
+    parts += uncertainty_section(case, fit)
     if inp.truth_errors:
         t = inp.truth_errors
         parts.append("<h2>Against the known truth (synthetic case)</h2>")
@@ -292,6 +293,38 @@ def build_html(inp: ReportInputs) -> str:
         parts.append(_table(["step", "s"], [[k, f"{v:.2f}"] for k, v in inp.timings_s.items()]))
     parts.append("</body></html>")
     return "\n".join(parts)
+
+
+def uncertainty_section(case: Case, fit: FitResult) -> list[str]:
+    """The report's intervals and the model they come from (render/uncertainty.py): focal length and distance
+    95 % intervals, each landmark's 95 % interval, and the model used so the result can be reproduced."""
+    from fitting.camera import px_to_f35
+    from render import uncertainty as U
+
+    parts = ["<h2 id='intervals'>95 % intervals and the model used</h2>"]
+    w = fit.camera.width_px
+    rows = []
+    if fit.focal_ci95_px:
+        lo, hi = fit.focal_ci95_px
+        rows.append(["focal length, 95 %", f"{lo:.0f} – {hi:.0f} px = {px_to_f35(lo, w):.1f} – "
+                     f"{px_to_f35(hi, w):.1f} mm (35 mm equivalent, width convention)"])
+    if fit.distance_ci95_mm:
+        rows.append(["camera distance, 95 %", f"{fit.distance_ci95_mm[0]:.0f} – {fit.distance_ci95_mm[1]:.0f} mm"])
+    if rows:
+        parts.append(_table(["", ""], rows))
+        parts.append("<p>From the tissue MAP fit's Laplace posterior over the camera, the shared thickness factor "
+                     "and every pair's depth and direction, widened by the frozen calibration factor "
+                     "(docs/fitting.md).</p>")
+    else:
+        parts.append("<p>No 95 % intervals: this fit has no tissue MAP posterior (fitted with --no-tissue or "
+                     "another solver).</p>")
+    parts.append("<p>Each cranial landmark with its tissue, projected (px of the original photograph; the 95 % "
+                 "interval of u and of v from its ellipse, placement noise not included):</p>")
+    parts.append(_table(["landmark", "u px", "v px", "u 95 % px", "v 95 % px"], U.landmark_intervals(fit)))
+    parts.append("<p>The model (a result is reproduced by the same table, directions, priors, outline setting and "
+                 "version: the same model_id):</p>")
+    parts.append(_table(["", ""], U.model_rows(case, fit), "mono"))
+    return parts
 
 
 def write_report(inp: ReportInputs, path: str | Path) -> Path:
