@@ -520,7 +520,7 @@ def main(argv=None) -> int:
                          "yaw_deg": 40, "pitch_deg": 20, "roll_deg": 8, "face_width_px": [200, 900],
                          "face_width": "soft zygion to soft zygion", "seeds": SEEDS, "posterior_draws": DRAWS,
                          "model": model.as_dict(), "model_id": model_id(tissue.load_table(), model),
-                         "median_ms_outline": None, "outline_term": "not implemented: the fit has no outline term yet",
+                         "median_ms_outline": "bench/outline.py (off vs on, same cases)",
                          "pfl_prior": "not measured: needs dacryon/endocanthion pairs and EXIF cases"}}
     if args.train:
         result["population_train"] = population(n_heads, model, SEEDS["population_train"], with_today=False)

@@ -27,9 +27,9 @@ def _parser() -> argparse.ArgumentParser:
                     help="loss: auto (default) = huber with the tissue model, least squares (none) with --no-tissue "
                          "or with a solver that has no robust loss; huber and cauchy need --solver exact")
     ap.add_argument("--seed", type=int, default=None, help="seed of the stochastic solver (ga only; default 0)")
-    ap.add_argument("--outline", choices=["on", "off"], default=None,
-                    help="the face outline (photo.outline) as a term of the tissue fit; default off "
-                         "(docs/fitting.md: measured, not better on the training population)")
+    ap.add_argument("--outline", choices=["auto", "on", "off"], default="auto",
+                    help="the face outline (photo.outline) as a term of the tissue fit: auto (default) = on when "
+                         "the case has an outline (docs/fitting.md \"The face outline\")")
     return ap
 
 

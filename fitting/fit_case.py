@@ -130,14 +130,14 @@ def fit_case(case: Case, solver: str = "exact", use_tissue: bool = True, robust:
     tissue model, plain least squares without it (bone as it is: no model error to be robust against),
     or whatever the solver supports (the paper's solvers minimize least squares only). A loss or seed
     the solver does not support is a ValueError. base_dir: where the case's relative paths start
-    (digibot.paths.case_dir of the case file). outline: 'on' / 'off' the face outline's term of the tissue fit
-    (default fitting.outline.DEFAULT_MODE); 'on' needs the tissue model and the exact solver."""
-    from fitting.outline import DEFAULT_MODE, model_settings
+    (digibot.paths.case_dir of the case file). outline: 'on' / 'off' the face outline's term of the tissue fit,
+    None or 'auto' on where the case has an outline (fitting.outline.resolve_mode); 'on' needs the tissue model
+    and the exact solver."""
+    from fitting.outline import resolve_mode
 
-    outline = outline or DEFAULT_MODE
-    model_settings(outline)  # an unknown mode is a ValueError before any work
     if outline == "on" and not (use_tissue and solver == "exact"):
         raise ValueError("--outline on needs the tissue model and --solver exact (the MAP tissue fit)")
+    outline = resolve_mode(outline, case) if use_tissue and solver == "exact" else "off"
     robust = resolve_loss(solver, robust, TISSUE_LOSS if use_tissue else None)
     check_supported(solver, robust, seed)
     pairs = pairs_of(case)

@@ -337,7 +337,21 @@ def skin_outline(V: np.ndarray, F: np.ndarray, cam, landmarks: dict, n_points: i
 
 
 OUTLINE_MODES = ("off", "on")
-DEFAULT_MODE = "off"  # bench/tissue.py's outline part decides (docs/fitting.md "The face outline")
+# decided on the training population (bench/outline.py --train, seed 1000, 200 heads): with the outline the
+# overlay error is lower (median 2.79 vs 2.97 % IEC, p90 5.96 vs 6.47) and the 95 % coverages stay in
+# 0.90–0.98; so a case that has an outline is fitted with it ('auto'), one without is not
+DEFAULT_MODE = "auto"
+
+
+def resolve_mode(mode: str | None, case) -> str:
+    """'on' or 'off' for a case: None and 'auto' are on where the case has a face outline and the skull the
+    face box's landmarks (gonion_l/r, menton, glabella), off otherwise; 'on' and 'off' as given."""
+    mode = mode or DEFAULT_MODE
+    if mode != "auto":
+        model_settings(mode)
+        return mode
+    names = {lm.name for lm in case.skull_landmarks}
+    return "on" if case.photo.outline and {"gonion_l", "gonion_r", "menton", "glabella"} <= names else "off"
 
 
 def model_settings(mode: str, settings: OutlineSettings = OutlineSettings()) -> dict:

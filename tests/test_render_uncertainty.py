@@ -86,6 +86,7 @@ def test_the_uncertainty_view_draws_the_band_on_the_overlay(tissue_case):
 
 def test_the_report_gives_intervals_and_the_model_to_reproduce_it(tissue_case):
     res, fit, geometric, _ = tissue_case
+    assert not res.case.photo.outline  # auto: a case without an outline is fitted without
     html = "\n".join(report.uncertainty_section(res.case, fit))
     lo, hi = fit.focal_ci95_px
     assert f"{lo:.0f} – {hi:.0f} px" in html
@@ -116,6 +117,7 @@ def test_a_fit_with_the_outline_is_reported_as_such(tissue_case, tmp_path):
                                                                          "outline": lines}})
     on = fit_case(case, base_dir=res.case_path.parent, outline="on")
     assert on.model_id != fit.model_id
+    assert fit_case(case, base_dir=res.case_path.parent).model_id == on.model_id  # auto: on with an outline
     html = "\n".join(report.uncertainty_section(case, on))
     assert "<td>outline</td><td>on (" in html
     with pytest.raises(ValueError, match="no face outline"):
