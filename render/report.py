@@ -323,7 +323,7 @@ def uncertainty_section(case: Case, fit: FitResult) -> list[str]:
     parts.append(_table(["landmark", "u px", "v px", "u 95 % px", "v 95 % px"], U.landmark_intervals(fit)))
     parts.append("<p>The model (a result is reproduced by the same table, directions, priors, outline setting and "
                  "version: the same model_id):</p>")
-    parts.append(_table(["", ""], U.model_rows(case, fit), "mono"))
+    parts.append(_table(["", ""], U.model_rows(case, fit)))
     return parts
 
 
