@@ -183,6 +183,9 @@ def fit_case(case: Case, solver: str = "exact", use_tissue: bool = True, robust:
         tf = tissue_fit.tissue
         res.model_id = tissue_fit.model_id
         res.focal_ci95_px, res.distance_ci95_mm = tf.focal_ci95_px, tf.distance_ci95_mm
+        ot = getattr(tf.problem, "outline", None)
+        res.message += (f"; face outline term on ({len(ot.keep)} of {len(ot.q)} outline points associated)"
+                        if ot is not None else "; face outline term off")
         if tf.ellipses_px is not None:
             for r, E in zip(res.residuals, tf.ellipses_px):
                 r.ellipse_cov_px2 = (float(E[0, 0]), float(E[0, 1]), float(E[1, 1]))

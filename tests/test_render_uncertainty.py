@@ -118,6 +118,7 @@ def test_a_fit_with_the_outline_is_reported_as_such(tissue_case, tmp_path):
     on = fit_case(case, base_dir=res.case_path.parent, outline="on")
     assert on.model_id != fit.model_id
     assert fit_case(case, base_dir=res.case_path.parent).model_id == on.model_id  # auto: on with an outline
+    assert "face outline term on (" in on.message and "face outline term off" in fit.message
     html = "\n".join(report.uncertainty_section(case, on))
     assert "<td>outline</td><td>on (" in html
     with pytest.raises(ValueError, match="no face outline"):
