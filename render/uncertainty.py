@@ -156,7 +156,7 @@ def polygons(fit, vertices, faces, chain=()) -> tuple[dict, str]:
     if chain:
         from processing.enhance import to_enhanced
 
-        move = lambda P: np.array([to_enhanced(chain, tuple(map(float, p))) for p in P], float)
+        move = lambda P: np.asarray(to_enhanced(chain, np.asarray(P, float)), float)
         out = {k: ([move(e) for e in v] if k == "ellipses" else move(v)) for k, v in out.items()}
     return out, note
 

@@ -60,6 +60,17 @@ def test_a_fit_without_the_tissue_posterior_has_no_band_and_says_why(tissue_case
     assert "outer" not in polys and "no band" in note
 
 
+def test_the_band_and_ellipses_follow_the_enhancement_chain(tissue_case):
+    from digibot.schemas import EnhanceStep
+
+    _, fit, _, mesh = tissue_case
+    crop = [EnhanceStep(op="crop", params={"x0": 10, "y0": 20, "width": 200, "height": 250})]
+    plain, _ = U.polygons(fit, mesh.vertices, mesh.faces)
+    moved, _ = U.polygons(fit, mesh.vertices, mesh.faces, crop)
+    np.testing.assert_allclose(moved["outer"], plain["outer"] - [10, 20])
+    np.testing.assert_allclose(moved["ellipses"][0], plain["ellipses"][0] - [10, 20])
+
+
 def test_ellipses_and_intervals_are_the_fits_covariances():
     e = U.ellipse_points((100.0, 50.0), (4.0, 0.0, 1.0))
     assert np.ptp(e[:, 0]) == pytest.approx(2 * math.sqrt(U.CHI2_2_95 * 4.0), rel=0.01)
