@@ -269,9 +269,10 @@ class _Problem:
         g[7] += th[7]
         g[6] += (th[6] - self.phi0) / self.s_phi ** 2
         h = (Lt @ r[:, :, None])[:, :, 0] + th[8:].reshape(self.n, 3)
-        if blocks[5] is not None:  # the outline term: global unknowns only
-            U += blocks[5][2].T @ blocks[5][2]
-            g += blocks[5][2].T @ blocks[5][1]
+        ob = blocks[5] if len(blocks) > 5 else None
+        if ob is not None:  # the outline term: global unknowns only
+            U += ob[2].T @ ob[2]
+            g += ob[2].T @ ob[1]
         return U, W, V, g, h
 
 
