@@ -124,12 +124,20 @@ def tissue_offsets(case: Case, pairs, mesh):
 
 
 def fit_case(case: Case, solver: str = "exact", use_tissue: bool = True, robust: str | None = "auto",
-             base_dir: str | Path | None = None, seed: int | None = None, mesh=None) -> FitResult:
+             base_dir: str | Path | None = None, seed: int | None = None, mesh=None,
+             outline: str | None = None) -> FitResult:
     """robust: 'huber', 'cauchy', None or 'none' (plain least squares) or 'auto': TISSUE_LOSS with the
     tissue model, plain least squares without it (bone as it is: no model error to be robust against),
     or whatever the solver supports (the paper's solvers minimize least squares only). A loss or seed
     the solver does not support is a ValueError. base_dir: where the case's relative paths start
-    (digibot.paths.case_dir of the case file)."""
+    (digibot.paths.case_dir of the case file). outline: 'on' / 'off' the face outline's term of the tissue fit,
+    None or 'auto' on where the case has an outline (fitting.outline.resolve_mode); 'on' needs the tissue model
+    and the exact solver."""
+    from fitting.outline import resolve_mode
+
+    if outline == "on" and not (use_tissue and solver == "exact"):
+        raise ValueError("--outline on needs the tissue model and --solver exact (the MAP tissue fit)")
+    outline = resolve_mode(outline, case) if use_tissue and solver == "exact" else "off"
     robust = resolve_loss(solver, robust, TISSUE_LOSS if use_tissue else None)
     check_supported(solver, robust, seed)
     pairs = pairs_of(case)
@@ -149,7 +157,7 @@ def fit_case(case: Case, solver: str = "exact", use_tissue: bool = True, robust:
         # --- tissue-model hook: the MAP fit of fitting/tissue_case.py is the default of `digibot fit` ---
         from fitting.tissue_case import fit_tissue_case
 
-        tissue_fit = fit_tissue_case(case, pairs, mesh, robust)
+        tissue_fit = fit_tissue_case(case, pairs, mesh, robust, outline)
         fit, X, depths, missing = tissue_fit.fit, tissue_fit.skin_mm, tissue_fit.depths_mm, tissue_fit.missing
         fit.loss = robust or "none"
         prior_depths = tissue_fit.prior_depths_mm
@@ -175,6 +183,9 @@ def fit_case(case: Case, solver: str = "exact", use_tissue: bool = True, robust:
         tf = tissue_fit.tissue
         res.model_id = tissue_fit.model_id
         res.focal_ci95_px, res.distance_ci95_mm = tf.focal_ci95_px, tf.distance_ci95_mm
+        ot = getattr(tf.problem, "outline", None)
+        res.message += (f"; face outline term on ({len(ot.keep)} of {len(ot.q)} outline points associated)"
+                        if ot is not None else "; face outline term off")
         if tf.ellipses_px is not None:
             for r, E in zip(res.residuals, tf.ellipses_px):
                 r.ellipse_cov_px2 = (float(E[0, 0]), float(E[0, 1]), float(E[1, 1]))
