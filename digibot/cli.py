@@ -17,6 +17,7 @@ COMMANDS = {
     "compare": ("matching.cli", "score one skull against candidate photographs: SKULL_CASE PHOTO_CASE..."),
     "synth": ("synth.cli", "render a synthetic photograph with known truth into a case"),
     "render": ("render.cli", "render the superimposition: CASE.json FIT.json --out DIR"),
+    "app": ("workstation.cli", "the examiner's workstation in a browser: app CASE_DIR [--host H --port P]"),
     "demo": ("digibot.demo", "the whole pipeline on the embedded skull: scan, mesh, photo, fit, render, report"),
 }
 
