@@ -109,8 +109,6 @@ class Handler(BaseHTTPRequestHandler):
     def _file(self, path: Path, csp: str = guard.CSP):
         suffix = "".join(path.suffixes[-1:]).lower()
         ctype = TYPES.get(suffix) or mimetypes.guess_type(path.name)[0] or "application/octet-stream"
-        if ctype.startswith("text/html"):
-            csp = guard.REPORT_CSP
         self._send(200, path.read_bytes(), ctype, csp=csp)
 
     def _guard(self, url) -> None:
@@ -179,7 +177,9 @@ class Handler(BaseHTTPRequestHandler):
                 raise guard.Refused(404, "this case has no photograph (landmarks only)")
             return self._file(s.photo_path)
         if path.startswith("/files/"):
-            return self._file(guard.inside(s.root, path[len("/files/"):]))
+            return self._file(guard.inside(s.root, path[len("/files/"):]), guard.REPORT_CSP)
+        if path == "/favicon.ico":
+            return self._send(204, b"", "image/x-icon")
         if path == "/report":
             return self._send(303, b"", "text/plain", {"Location": self.app.report()})
         raise guard.Refused(404, f"no page '{path}'")

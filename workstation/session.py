@@ -307,8 +307,24 @@ class Session:
                 "registration": self.registration,
                 "fit": None if self.fit is None else _fit_view(self.fit),
                 "fit_error": self.fit_error, "fit_revision": self.fit_revision, "fit_ms": round(self.fit_ms, 1),
+                "rows": _rows(c, self.suggestions("face"), self.suggestions("skull")),
                 "can_undo": bool(self.undo), "can_redo": bool(self.redo), "save_error": self.save_error,
             }
+
+
+def _rows(case: Case, face_sugg: dict, skull_sugg: dict) -> list[dict]:
+    """The landmark list: every default pair (cranial, facial), then any other name placed or suggested alone."""
+    from digibot.landmark_names import CRANIAL, FACIAL, FACIAL_OF
+
+    rows = [{"cranial": c, "facial": f} for c, f in FACIAL_OF.items()]
+    faces = [lm.name for lm in case.face_landmarks] + list(face_sugg)
+    skulls = [lm.name for lm in case.skull_landmarks] + list(skull_sugg)
+    rows += [{"cranial": None, "facial": n} for n in dict.fromkeys(faces) if n not in FACIAL_OF.values()]
+    rows += [{"cranial": n, "facial": None} for n in dict.fromkeys(skulls) if n not in FACIAL_OF]
+    for r in rows:
+        d = CRANIAL.get(r["cranial"]) or FACIAL.get(r["facial"])
+        r["label"] = d.abbr if d else (r["cranial"] or r["facial"])
+    return rows
 
 
 def _fit_view(fit: FitResult) -> dict:

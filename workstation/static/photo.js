@@ -1,0 +1,154 @@
+// The photo pane: the original photograph at full resolution (zoom to 16 px per pixel, pan), the facial landmarks
+// and the suggestions (ghosts) over it in an SVG whose units are the photograph's pixels: (0, 0) is the centre of
+// the top-left pixel, as in the case file. Click places the selected landmark, drag moves one, a ghost click accepts.
+const SVG = 'http://www.w3.org/2000/svg';
+const CLICK_PX = 4;       // a press that moves less than this is a click, not a drag or a pan
+const MARK_PX = 7;        // marker radius on screen, whatever the zoom
+
+export function svgEl(tag, attrs = {}, parent = null) {
+  const el = document.createElementNS(SVG, tag);
+  for (const [k, v] of Object.entries(attrs)) el.setAttribute(k, v);
+  if (parent) parent.append(el);
+  return el;
+}
+
+export class PhotoPane {
+  constructor(view, app) {
+    this.view = view;
+    this.app = app;
+    this.stage = document.createElement('div');
+    this.stage.className = 'stage';
+    this.img = new Image();
+    this.img.draggable = false;
+    this.img.alt = 'the photograph';
+    this.loaded = new Promise((res) => { this.img.onload = res; this.img.onerror = res; });
+    this.img.src = '/api/photo';
+    this.svg = svgEl('svg');
+    this.stage.append(this.img, this.svg);
+    view.append(this.stage);
+    this.k = 1; this.tx = 0; this.ty = 0;
+    this.size = null;
+    this.drag = null;
+    view.addEventListener('wheel', (e) => this.onWheel(e), { passive: false });
+    view.addEventListener('pointerdown', (e) => this.onDown(e));
+    view.addEventListener('pointermove', (e) => this.onMove(e));
+    view.addEventListener('pointerup', (e) => this.onUp(e));
+    new ResizeObserver(() => this.fit()).observe(view);
+  }
+
+  update(st) {
+    const { width_px: w, height_px: h } = st.photo;
+    if (!this.size) {
+      this.size = [w, h];
+      this.stage.style.width = `${w}px`;
+      this.stage.style.height = `${h}px`;
+      this.svg.setAttribute('viewBox', `-0.5 -0.5 ${w} ${h}`);
+      this.fit();
+    }
+    this.draw();
+  }
+
+  // ------------------------------------------------------------ view
+
+  fit() {
+    if (!this.size) return;
+    const r = this.view.getBoundingClientRect();
+    this.k = Math.min(r.width / this.size[0], r.height / this.size[1]);
+    this.fitK = this.k;
+    this.tx = (r.width - this.size[0] * this.k) / 2;
+    this.ty = (r.height - this.size[1] * this.k) / 2;
+    this.apply();
+  }
+
+  apply() {
+    this.stage.style.transform = `translate(${this.tx}px, ${this.ty}px) scale(${this.k})`;
+    this.stage.classList.toggle('pixelated', this.k >= 2);
+    this.draw();
+  }
+
+  onWheel(e) {
+    e.preventDefault();
+    const r = this.view.getBoundingClientRect();
+    const mx = e.clientX - r.left, my = e.clientY - r.top;
+    const k = Math.min(16, Math.max(this.fitK * 0.5, this.k * Math.exp(-e.deltaY * 0.0015)));
+    this.tx = mx - (mx - this.tx) * k / this.k;
+    this.ty = my - (my - this.ty) * k / this.k;
+    this.k = k;
+    this.apply();
+  }
+
+  // screen (client) px -> photograph px
+  toPhoto(e) {
+    const r = this.view.getBoundingClientRect();
+    return [(e.clientX - r.left - this.tx) / this.k - 0.5, (e.clientY - r.top - this.ty) / this.k - 0.5];
+  }
+
+  // ------------------------------------------------------------ markers
+
+  draw() {
+    const st = this.app.state;
+    if (!st || !this.size) return;
+    const r = MARK_PX / this.k;
+    const sel = this.app.name('face');
+    const kids = [];
+    const mark = (cls, name, [u, v], ghost) => {
+      const g = svgEl('g', { class: 'mark', 'data-name': name, 'data-ghost': ghost ? '1' : '0' });
+      svgEl('circle', { class: `${cls}${name === sel ? ' sel' : ''}`, cx: u, cy: v, r, 'stroke-width': 2 / this.k }, g);
+      svgEl('circle', { class: 'hit', cx: u, cy: v, r: r * 1.6 }, g);
+      if (name === sel || this.k >= 2 * this.fitK) {  // names only where they do not cover each other
+        const t = svgEl('text', { class: 'label', x: u + 1.4 * r, y: v - 0.6 * r, 'font-size': 11 / this.k }, g);
+        t.textContent = name;
+      }
+      const title = svgEl('title', {}, g);
+      title.textContent = ghost ? `${name}: suggested (${ghost}); click to accept, drag to move` : name;
+      kids.push(g);
+    };
+    for (const g of st.suggestions.face) mark('ghost', g.name, g.at, g.origin.source || g.origin.kind);
+    for (const l of st.face) mark('lm', l.name, l.uv_px, null);
+    this.svg.replaceChildren(...kids);
+  }
+
+  // ------------------------------------------------------------ pointer
+
+  onDown(e) {
+    if (e.button !== 0 && e.button !== 1) return;
+    const g = e.target.closest && e.target.closest('g.mark');
+    this.view.setPointerCapture(e.pointerId);
+    this.drag = { x: e.clientX, y: e.clientY, tx: this.tx, ty: this.ty, moved: false,
+      name: g ? g.dataset.name : null, ghost: g ? g.dataset.ghost === '1' : false, g };
+    if (g) {
+      const i = this.app.state.rows.findIndex((r) => r.facial === g.dataset.name);
+      if (i >= 0 && i !== this.app.sel) { this.app.sel = i; this.app.renderList(); this.app.skull.update(this.app.state); }
+    }
+  }
+
+  onMove(e) {
+    const d = this.drag;
+    if (!d) return;
+    if (!d.moved && Math.hypot(e.clientX - d.x, e.clientY - d.y) < CLICK_PX) return;
+    d.moved = true;
+    if (d.name && e.button !== 1) {  // move the marker with the pointer; the server hears at pointerup
+      const [u, v] = this.toPhoto(e);
+      for (const c of d.g.querySelectorAll('circle')) { c.setAttribute('cx', u); c.setAttribute('cy', v); }
+      const t = d.g.querySelector('text');
+      if (t) { t.setAttribute('x', u + 1.4 * MARK_PX / this.k); t.setAttribute('y', v - 0.6 * MARK_PX / this.k); }
+    } else {
+      this.tx = d.tx + e.clientX - d.x;
+      this.ty = d.ty + e.clientY - d.y;
+      this.stage.style.transform = `translate(${this.tx}px, ${this.ty}px) scale(${this.k})`;
+    }
+  }
+
+  onUp(e) {
+    const d = this.drag;
+    this.drag = null;
+    if (!d) return;
+    const at = this.toPhoto(e);
+    if (d.name && d.moved) this.app.drop('face', d.name, at);
+    else if (d.name && d.ghost) {
+      const g = this.app.byName.ghostface[d.name];
+      this.app.edit([{ side: 'face', name: d.name, at: g.at, how: 'accept' }]);
+    } else if (!d.moved && !d.name) this.app.place('face', at);
+    else if (!d.moved) this.draw();
+  }
+}
