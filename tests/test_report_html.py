@@ -1,12 +1,12 @@
-"""The case report in a real headless Chromium: it loads with no error and no outside request, and shows
-the overlay; and a static check that nothing in it points outside the file."""
+"""The case report in a real headless Chromium (Playwright on the Debian chromium): it loads with no error and
+no outside request, and shows the overlay; and a static check that nothing in it points outside the file."""
 import re
 from html.parser import HTMLParser
 
 import numpy as np
 import pytest
 
-from chromium_cdp import CHROMIUM, Chromium
+from browser import chromium, playwright_missing
 from digibot.schemas import Case
 from render import cli
 from render_helpers import small_case
@@ -61,24 +61,22 @@ def test_report_lists_what_a_forensic_scientist_files(rendered):
     assert "Photograph enhancement chain" in text and "Timings" in text
 
 
-@pytest.mark.skipif(CHROMIUM is None, reason="Chromium is not installed (./run installs it)")
+@pytest.mark.skipif(playwright_missing() is not None, reason=str(playwright_missing()))
 def test_report_loads_in_chromium_offline_and_shows_the_overlay(rendered):
     import cv2
 
     res, fit, out = rendered
     url = (out / "report.html").resolve().as_uri()
-    b = Chromium()
-    try:
-        b.load(url)
-        info = b.evaluate("""(() => { const i = document.getElementById('overlay'); i.scrollIntoView();
+    with chromium(1200, 1600) as (_, page, rec):
+        page.goto(url, wait_until="load")
+        info = page.evaluate("""() => { const i = document.getElementById('overlay'); i.scrollIntoView();
             const r = i.getBoundingClientRect();
             return {w: i.naturalWidth, h: i.naturalHeight, complete: i.complete,
                     x: r.x + window.scrollX, y: r.y + window.scrollY, rw: r.width, rh: r.height,
-                    broken: [...document.images].filter(im => !im.complete || im.naturalWidth === 0).length}; })()""")
-        shot = b.screenshot({"x": info["x"], "y": info["y"], "width": info["rw"], "height": info["rh"]})
-        requests, errors = b.requests(), b.errors()
-    finally:
-        b.close()
+                    broken: [...document.images].filter(im => !im.complete || im.naturalWidth === 0).length}; }""")
+        shot = page.screenshot(clip={"x": info["x"], "y": info["y"], "width": info["rw"], "height": info["rh"]},
+                               full_page=True)
+        requests, errors = list(rec.requests), list(rec.errors)
     assert info["complete"] and (info["w"], info["h"]) == (fit.camera.width_px, fit.camera.height_px)
     assert info["broken"] == 0
     assert errors == []

@@ -124,8 +124,8 @@ export class OverlayPane {
     const w = Math.max(2, Math.floor(W * k)), h = Math.max(2, Math.floor(H * k));
     if (this.w === w && this.h === h) return;
     this.w = w; this.h = h;
-    Object.assign(this.box.style, { width: `${w}px`, height: `${h}px`, left: `${(r.width - w) / 2}px`,
-      top: `${(r.height - h) / 2}px` });
+    Object.assign(this.box.style, { width: `${w}px`, height: `${h}px`, left: `${Math.floor((r.width - w) / 2)}px`,
+      top: `${Math.floor((r.height - h) / 2)}px` });
     this.renderer.setSize(w, h, false);
     this.target.setSize(w, h);
     this.edges.uniforms.texel.value.set(1 / w, 1 / h);

@@ -94,7 +94,7 @@ export class PhotoPane {
     const mark = (cls, name, [u, v], ghost) => {
       const g = svgEl('g', { class: 'mark', 'data-name': name, 'data-ghost': ghost ? '1' : '0' });
       svgEl('circle', { class: `${cls}${name === sel ? ' sel' : ''}`, cx: u, cy: v, r, 'stroke-width': 2 / this.k }, g);
-      svgEl('circle', { class: 'hit', cx: u, cy: v, r: r * 1.6 }, g);
+      svgEl('circle', { class: 'hit', cx: u, cy: v, r: r * 1.25 }, g);
       if (name === sel || this.k >= 2 * this.fitK) {  // names only where they do not cover each other
         const t = svgEl('text', { class: 'label', x: u + 1.4 * r, y: v - 0.6 * r, 'font-size': 11 / this.k }, g);
         t.textContent = name;

@@ -1,0 +1,191 @@
+"""The workstation in a real headless Chromium (Playwright on the Debian chromium, WebGL through SwiftShader):
+a case made by `digibot case new` from the test portrait and the embedded skull (cranial landmarks from a file),
+served by `digibot app`; suggestions accepted, one facial and one cranial landmark dragged, the fit rerun and
+the overlay redrawn, the opacity slider's pixels at 0 and 1, a reload that loses nothing, a second tab's stale
+save refused, path traversal refused, and the case's name shown as text, never as HTML."""
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+
+from app_helpers import DLIB, PORTRAIT, make_case, running_app
+from browser import chromium, playwright_missing
+from digibot.schemas import Case
+
+pytestmark = [pytest.mark.skipif(playwright_missing() is not None, reason=str(playwright_missing())),
+              pytest.mark.skipif(not DLIB.is_file(), reason="the shared test portrait is not here")]
+
+HOSTILE_ID = "<img src=x onerror=window.pwned=1>case"
+
+
+@pytest.fixture(scope="module")
+def app(tmp_path_factory):
+    case = make_case(tmp_path_factory.mktemp("app") / "case", case_id=HOSTILE_ID)
+    with running_app(case) as (url, _):
+        with chromium(1600, 1000) as (browser, page, rec):
+            page.goto(url)
+            ready(page)
+            yield case, url, browser, page, rec
+
+
+def ready(page):
+    page.wait_for_function("() => window.digibot && window.digibot.ready", timeout=30_000)
+
+
+def state(page) -> dict:
+    return page.evaluate("() => JSON.parse(JSON.stringify(window.digibot.app.state))")
+
+
+def drawn(page, revision: int):
+    """Wait for the overlay frame of that fit revision."""
+    page.wait_for_function("(r) => document.getElementById('overlay-gl').dataset.revision === String(r)",
+                           arg=revision, timeout=20_000)
+
+
+def at_revision(page, revision: int) -> dict:
+    page.wait_for_function("(r) => window.digibot.app.state.revision >= r", arg=revision, timeout=20_000)
+    st = state(page)
+    drawn(page, st["fit_revision"])
+    return st
+
+
+def overlay_pixels(page) -> np.ndarray:
+    import cv2
+
+    png = page.locator(".ov-box").screenshot()
+    return cv2.cvtColor(cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+
+
+def drag(page, x, y, dx, dy):
+    page.mouse.move(x, y)
+    page.mouse.down()
+    page.mouse.move(x + dx / 2, y + dy / 2, steps=3)
+    page.mouse.move(x + dx, y + dy, steps=3)
+    page.mouse.up()
+
+
+def test_examiner_session_end_to_end(app):
+    import cv2
+
+    case_dir, url, browser, page, rec = app
+    st = state(page)
+    assert st["face"] == [] and st["fit"] is None and "at least 4" in st["fit_error"]
+    # the detector's points come in as ghosts, not as placed landmarks
+    page.set_input_files("#import", str(DLIB))
+    page.wait_for_function("() => window.digibot.app.state.suggestions.face.length > 10", timeout=20_000)
+    ghosts = page.locator('#photo-view g.mark[data-ghost="1"]').count()
+    assert ghosts == len(state(page)["suggestions"]["face"]) and state(page)["face"] == []
+    page.click("#accept-face")
+    st = at_revision(page, st["revision"] + 1)
+    assert len(st["face"]) == ghosts and {lm["origin"]["kind"] for lm in st["face"]} == {"detector"}
+    assert st["fit"] is not None, st["fit_error"]
+    page.wait_for_function("() => window.digibot.app.state.suggestions.skull.length > 0", timeout=20_000)
+    page.click("#accept-skull")
+    st = at_revision(page, st["revision"] + 1)
+    assert {lm["origin"]["kind"] for lm in st["skull"]} == {"import", "registration"}
+    assert st["suggestions"] == {"face": [], "skull": []}
+
+    for box, cls in (("#ov-marks", "no-marks"), ("#ov-arrows", "no-arrows"), ("#ov-ellipses", "no-ellipses")):
+        page.uncheck(box)
+    page.locator("#ov-slider").fill("0")
+    before_px, before = overlay_pixels(page), st
+
+    # drag one facial landmark 40 screen px: the fit reruns and the overlay is redrawn through the new camera
+    name = "soft_gnathion"
+    b = page.locator(f'#photo-view g.mark[data-name="{name}"] circle.lm').bounding_box()
+    drag(page, b["x"] + b["width"] / 2, b["y"] + b["height"] / 2, 40, 30)
+    st = at_revision(page, st["revision"] + 1)
+    old = next(lm for lm in before["face"] if lm["name"] == name)
+    new = next(lm for lm in st["face"] if lm["name"] == name)
+    k = page.evaluate("() => window.digibot.app.photo.k")
+    assert np.allclose(np.subtract(new["uv_px"], old["uv_px"]), (40 / k, 30 / k), atol=2.0)
+    assert new["origin"]["moved"] and new["origin"]["kind"] == "detector"
+    assert st["fit_revision"] == st["revision"]
+    assert st["fit"]["camera"]["t_mm"] != before["fit"]["camera"]["t_mm"]
+    drags = page.evaluate("() => window.digibot.drags")
+    assert drags[-1]["revision"] == st["revision"] and drags[-1]["name"] == name
+    after_px = overlay_pixels(page)
+    assert (np.abs(after_px.astype(int) - before_px.astype(int)).max(axis=2) > 30).sum() > 100, "overlay unchanged"
+
+    # drag one cranial landmark over the bone: it stays on the surface (the server checks), moved, refitted
+    name = "nasion"
+    x, y = page.evaluate(f"() => window.digibot.app.skull.screenOf('{name}')")
+    before = st
+    drag(page, x, y, 0, 14)
+    st = at_revision(page, st["revision"] + 1)
+    old = next(lm for lm in before["skull"] if lm["name"] == name)
+    new = next(lm for lm in st["skull"] if lm["name"] == name)
+    assert new["origin"]["moved"] and np.linalg.norm(np.subtract(new["xyz_mm"], old["xyz_mm"])) > 2.0
+    assert st["fit_revision"] == st["revision"] and st["fit"]["camera"] != before["fit"]["camera"]
+
+    # the opacity slider: 1 is the photograph as it is, 0 the skull alone on black
+    page.locator("#ov-slider").fill("1")
+    photo_px = overlay_pixels(page)
+    ref = cv2.cvtColor(cv2.imread(str(PORTRAIT)), cv2.COLOR_BGR2RGB)
+    ref = cv2.resize(ref, (photo_px.shape[1], photo_px.shape[0]), interpolation=cv2.INTER_AREA)
+    assert np.abs(photo_px.astype(int) - ref.astype(int)).mean() < 12
+    page.locator("#ov-slider").fill("0")
+    skull_px = overlay_pixels(page)
+    assert np.abs(skull_px.astype(int) - ref.astype(int)).mean() > 40
+    assert skull_px[2:14, 2:14].max() < 12 and skull_px[-14:-2, -14:-2].max() < 12  # no photograph: black around
+    r, g, bl = (skull_px[..., i].astype(int) for i in range(3))
+    bone = (r > 110) & (g > 100) & (bl > 70) & (r >= bl)
+    assert 0.03 < bone.mean() < 0.8, bone.mean()
+    assert rec.errors == []
+
+    # reload: the page shows what the server saved; the files on disk say the same
+    page.reload()
+    ready(page)
+    again = state(page)
+    assert again["revision"] == st["revision"] and again["face"] == st["face"] and again["skull"] == st["skull"]
+    deadline = time.time() + 10
+    while Case.load(case_dir / "case.json").model_dump(mode="json")["face_landmarks"] != st["face"]:
+        assert time.time() < deadline, "case.json was not written"
+        time.sleep(0.1)
+    log = [json.loads(line) for line in (case_dir / "edits.jsonl").read_text().splitlines()]
+    assert len(log) == st["revision"] and log[-1]["changes"][0]["name"] == "nasion"
+    assert (case_dir / "fit.json").is_file() and (case_dir / "landmarks_face.csv").is_file()
+
+    # undo (Ctrl+Z) puts nasion back; redo moves it again
+    page.locator("body").click(position={"x": 5, "y": 5})
+    page.keyboard.press("Control+z")
+    und = at_revision(page, st["revision"] + 1)
+    assert next(lm for lm in und["skull"] if lm["name"] == "nasion") == old
+    page.keyboard.press("Control+Shift+z")
+    red = at_revision(page, und["revision"] + 1)
+    assert next(lm for lm in red["skull"] if lm["name"] == "nasion") == new
+
+
+def test_a_second_tab_cannot_save_over_newer_edits(app):
+    _, url, browser, page, rec = app
+    other = browser.new_page(viewport={"width": 1600, "height": 1000})
+    try:
+        other.goto(url)
+        ready(other)
+        rev = state(page)["revision"]
+        other.evaluate("() => window.digibot.app.undoRedo('undo')")
+        other.wait_for_function("(r) => window.digibot.app.state.revision > r", arg=rev, timeout=20_000)
+        stale = page.evaluate("""() => window.digibot.app.edit([{side: 'face', name: 'subnasale', at: [250, 300],
+                                 how: 'move'}]).then(() => 'saved', (e) => e.message)""")
+        assert "another tab" in stale
+        assert "another tab" in page.locator("#status").text_content()
+        page.wait_for_function("(r) => window.digibot.app.state.revision > r", arg=rev, timeout=20_000)
+        assert state(page)["face"] == state(other)["face"]
+    finally:
+        other.close()
+
+
+def test_the_page_refuses_paths_outside_the_case_and_shows_names_as_text(app):
+    _, url, _, page, _ = app
+    # the browser folds '..' and '%2e%2e' segments away itself (-> 404); encoded slashes reach the server (-> 403)
+    for path, status in (("/files/%2e%2e/%2e%2e/etc/passwd", 404), ("/files/..%2f..%2fetc%2fpasswd", 403),
+                         ("/files/%2Fetc%2Fpasswd", 403), ("/static/..%2f..%2fdigibot%2fcli.py", 403),
+                         ("/files/inputs%2f..%2f..%2fcase.json", 403), ("/files/.digibot-case.json", 403)):
+        got = page.evaluate("async (p) => { const r = await fetch(p); return [r.status, await r.text()]; }", path)
+        assert got[0] == status and "root:" not in got[1] and "import" not in got[1], (path, got)
+    assert page.evaluate("async () => (await fetch('/files/case.json')).status") == 200
+    assert page.locator("#case-id").text_content() == HOSTILE_ID
+    assert page.evaluate("() => [document.querySelectorAll('header img').length, window.pwned]") == [0, None]
