@@ -23,7 +23,9 @@ from pathlib import Path
 from urllib.parse import parse_qs, urlsplit
 
 import numpy as np
+from pydantic import ValidationError
 
+from digibot.errors import validation_message
 from workstation import guard
 from workstation.session import FIT_FILE, Session, Stale
 
@@ -138,6 +140,8 @@ class Handler(BaseHTTPRequestHandler):
             self._error(e.status, str(e))
         except Stale as e:
             self._error(409, str(e))
+        except ValidationError as e:  # a landmark the case model refuses: its one-line message
+            self._error(400, validation_message(e))
         except (ValueError, KeyError, TypeError) as e:
             self._error(400, str(e).splitlines()[0] if str(e) else type(e).__name__)
         except Exception as e:  # a failed run on valid input: one line to the page, the trace to the terminal

@@ -114,6 +114,7 @@ def registered(case: Case, mesh) -> tuple[dict[str, Suggestion], str]:
         ref_v = frame.apply(ref_frame, load_mesh(paths.SKULL_MESH).vertices)
         fr = frame.register_mesh(ref_v, mesh.vertices)
         pts, how = frame.apply(fr.matrix, src), f"rigid ICP of the embedded skull (mean {fr.rms_mm:.1f} mm)"
-    snapped = mesh.nearest.on_surface(pts)[0]
+    # the embedded skull's own points lie on its mesh already; registered ones are put onto this one
+    snapped = pts if how.startswith("the embedded") else mesh.nearest.on_surface(pts)[0]
     origin = Origin(kind="registration", source=how)
     return {n: Suggestion("skull", n, tuple(map(float, x)), origin) for n, x in zip(names, snapped)}, how

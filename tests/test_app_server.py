@@ -1,0 +1,216 @@
+"""`digibot app`'s server and session without a browser: what a request may touch (paths, Host, token, sizes,
+the POST header), saving (log first, files after, a crash replayed, stale revisions refused, undo/redo across a
+restart), and the command's bad-input exit."""
+from __future__ import annotations
+
+import http.client
+import json
+import os
+import re
+import shutil
+import threading
+from pathlib import Path
+
+import pytest
+
+from app_helpers import DLIB, make_case
+from digibot.schemas import Case
+from workstation import guard
+from workstation.server import serve
+from workstation.session import LOG_FILE, Session, Stale
+
+pytestmark = pytest.mark.skipif(not DLIB.is_file(), reason="the shared test portrait is not here")
+STATIC = Path(__file__).resolve().parents[1] / "workstation" / "static"
+
+
+@pytest.fixture(scope="module")
+def base_case(tmp_path_factory):
+    return make_case(tmp_path_factory.mktemp("appsrv") / "case")
+
+
+@pytest.fixture
+def case_dir(base_case, tmp_path):
+    return Path(shutil.copytree(base_case, tmp_path / "case"))
+
+
+class Client:
+    """Raw HTTP to a server in this process (http.client sends paths as given: no '..' folding)."""
+
+    def __init__(self, httpd, host_header=None):
+        self.port = httpd.server_address[1]
+        self.addr = httpd.server_address[0]
+        self.host_header = host_header or f"127.0.0.1:{self.port}"
+
+    def __call__(self, method, path, body=None, headers=None):
+        c = http.client.HTTPConnection(self.addr, self.port, timeout=30)
+        h = {"Host": self.host_header, **(headers or {})}
+        c.request(method, path, body=body, headers=h)
+        r = c.getresponse()
+        data = r.read()
+        c.close()
+        return r.status, dict(r.getheaders()), data
+
+    def post(self, path, obj, headers=None):
+        body = obj if isinstance(obj, bytes) else json.dumps(obj).encode()
+        return self("POST", path, body, {"X-Digibot": "1", "Content-Type": "application/json", **(headers or {})})
+
+
+@pytest.fixture
+def server(case_dir):
+    s = Session(case_dir)
+    httpd = serve(s, "127.0.0.1", 0)
+    threading.Thread(target=httpd.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True).start()
+    yield s, Client(httpd)
+    httpd.shutdown()
+    httpd.server_close()
+
+
+def _accept_faces(s: Session, n: int = 3):
+    """Accept n of the detector file's suggestions (under 4 pairs: the fit is refused at once, which keeps these
+    tests fast; the browser test covers the fit)."""
+    s.import_file(DLIB.name, DLIB.read_bytes())
+    st = s.state()
+    s.edit(st["revision"], [s.change("face", g["name"], g["at"], "accept") for g in st["suggestions"]["face"][:n]])
+
+
+def test_only_files_inside_the_case_folder_are_served(server, case_dir):
+    s, get = server
+    os.symlink("/etc/passwd", case_dir / "passwd-link")
+    os.symlink(case_dir / "case.json", case_dir / "case-link.json")
+    for path in ("/files/../case.json", "/files/%2e%2e/%2e%2e/etc/passwd", "/files/inputs/../../../etc/passwd",
+                 "/files//etc/passwd", "/files/passwd-link", "/files/inputs%5c..%5ccase.json", "/files/a%00b",
+                 "/static/../session.py", "/files/.digibot-case.json"):
+        status, _, body = get("GET", path)
+        assert status == 403 and b"root:" not in body, (path, status, body)
+    assert get("GET", "/files/case-link.json")[0] == 200  # a link that stays inside is fine
+    assert get("GET", "/files/no-such.json")[0] == 404
+    status, headers, body = get("GET", "/files/case.json")
+    assert status == 200 and Case.model_validate_json(body).case_id == s.case.case_id
+    assert headers["X-Content-Type-Options"] == "nosniff" and "script-src" not in headers["Content-Security-Policy"]
+
+
+def test_the_page_has_no_inline_script_or_style_and_its_policy_allows_none(server):
+    _, get = server
+    status, headers, body = get("GET", "/")
+    csp = headers["Content-Security-Policy"]
+    assert status == 200 and "script-src 'self';" in csp and "unsafe" not in csp and "frame-ancestors 'none'" in csp
+    html = body.decode()
+    assert not re.search(r"<script(?![^>]*\bsrc=)", html) and " style=" not in html and not re.search(r"\son\w+=", html)
+    for js in STATIC.glob("*.js"):  # user strings reach the page as text only
+        assert "innerHTML" not in js.read_text() and "insertAdjacentHTML" not in js.read_text(), js.name
+
+
+def test_a_page_elsewhere_cannot_reach_the_local_server(server):
+    s, get = server
+    evil = Client.__new__(Client)
+    evil.__dict__.update(get.__dict__, host_header="attacker.example:80")
+    status, _, body = evil("GET", "/api/state")
+    assert status == 403 and b"not this server" in body  # a DNS name rebound to 127.0.0.1
+    st = s.revision
+    status, _, body = get("POST", "/api/undo", json.dumps({"base": st}).encode(), {"Content-Type": "text/plain"})
+    assert status == 403 and b"X-Digibot" in body  # a cross-site form post cannot add the header
+
+
+def test_beyond_the_loopback_the_token_is_required(case_dir):
+    s = Session(case_dir)
+    token = guard.new_token("127.0.0.2")
+    assert token and guard.new_token("127.0.0.1") is None
+    httpd = serve(s, "127.0.0.2", 0, token)
+    threading.Thread(target=httpd.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True).start()
+    try:
+        get = Client(httpd, host_header="workstation.lab:8765")
+        assert get("GET", "/")[0] == 403 and get("GET", "/api/state")[0] == 403
+        assert get("GET", "/?token=" + "x" * len(token))[0] == 403
+        status, headers, _ = get("GET", f"/?token={token}")
+        assert status == 303 and headers["Location"] == "/"
+        cookie = headers["Set-Cookie"].split(";")[0]
+        assert "HttpOnly" in headers["Set-Cookie"] and "SameSite=Strict" in headers["Set-Cookie"]
+        status, _, body = get("GET", "/api/state", headers={"Cookie": cookie})
+        assert status == 200 and json.loads(body)["case_id"] == s.case.case_id
+    finally:
+        httpd.shutdown()
+        httpd.server_close()
+
+
+def test_bad_requests_are_one_line_errors_and_change_nothing(server, case_dir):
+    s, get = server
+    s.flush()
+    before = (case_dir / "case.json").read_bytes()
+    rev = s.revision
+    cases = [({"base": rev, "changes": [{"side": "skull", "name": "nasion", "at": [0, 0, 500], "how": "move"}]},
+              400, "from the skull mesh surface"),
+             ({"base": rev, "changes": [{"side": "face", "name": "subnasale", "at": [9999, 5], "how": "place"}]},
+              400, "outside"),
+             ({"base": rev, "changes": [{"side": "face", "name": "nose_tip", "at": [10, 5], "how": "place"}]},
+              400, "not a known facial landmark name"),
+             ({"base": rev, "changes": [{"side": "face", "name": "subnasale", "at": "here"}]}, 400, "'at'"),
+             ({"base": rev - 1, "changes": [{"side": "face", "name": "subnasale", "at": [100, 100]}]}, 409,
+              "another tab"),
+             ({"changes": []}, 400, "'base'")]
+    for req, status, words in cases:
+        got, _, body = get.post("/api/edit", req)
+        msg = json.loads(body)["error"]
+        assert got == status and words in msg and "\n" not in msg, (req, got, msg)
+    assert get.post("/api/edit", b"{not json")[0] == 400
+    # refused on the Content-Length alone, before a byte of the body is read
+    status, _, _ = get.post("/api/import?name=big.csv", b"x", {"Content-Length": str(guard.MAX_IMPORT_BYTES + 1)})
+    assert status == 413
+    for name in ("../evil.csv", ".hidden.csv", "skull.ply", ""):
+        assert get.post(f"/api/import?name={name}", b"name,u,v\n")[0] == 400, name
+    s.flush()
+    assert (case_dir / "case.json").read_bytes() == before and not (case_dir / LOG_FILE).exists()
+    assert s.revision == rev
+
+
+def test_an_import_never_overwrites_a_file_and_its_points_are_suggestions(server, case_dir):
+    s, get = server
+    body = DLIB.read_bytes()
+    first = json.loads(get.post(f"/api/import?name={DLIB.name}", body)[2])
+    second = json.loads(get.post(f"/api/import?name={DLIB.name}", body)[2])
+    assert first["stored"] == f"inputs/{DLIB.name}" and second["stored"] == "inputs/astronaut_dlib_68-2.csv"
+    assert (case_dir / second["stored"]).read_bytes() == body
+    st = second["state"]
+    assert st["face"] == [] and len(st["suggestions"]["face"]) >= 10
+    assert {g["origin"]["kind"] for g in st["suggestions"]["face"]} == {"detector"}
+
+
+def test_the_log_is_replayed_over_files_a_crash_left_behind(case_dir):
+    s = Session(case_dir)
+    _accept_faces(s)
+    name = s.case.face_landmarks[0].name
+    s.edit(s.revision, [s.change("face", name, (200.0, 210.0), "move")])
+    s.flush()
+    good = s.case
+    shutil.copy(case_dir / "case.json", case_dir / "later.json")
+    # the files as they were before the edits (a crash after the log's fsync, before the writer caught up) and a
+    # torn half line at the log's end
+    Case.load(case_dir / "case.json").model_copy(update={"face_landmarks": []}).save(case_dir / "case.json")
+    with open(case_dir / LOG_FILE, "a") as f:
+        f.write('{"revision": 9, "kind": "ed')
+    again = Session(case_dir)
+    assert again.case == good and again.revision == 2
+    assert Case.load(case_dir / "case.json") == good  # repaired on disk too
+
+
+def test_undo_and_redo_survive_a_restart_and_stale_edits_are_refused(case_dir):
+    s = Session(case_dir)
+    _accept_faces(s)
+    placed = list(s.case.face_landmarks)
+    s.undo_redo(s.revision, "undo")
+    assert s.case.face_landmarks == []
+    with pytest.raises(Stale):
+        s.edit(0, [s.change("face", placed[0].name, placed[0].uv_px, "place")])
+    s.flush()
+    again = Session(case_dir)
+    assert again.case.face_landmarks == [] and not again.undo and len(again.redo) == 1
+    again.undo_redo(again.revision, "redo")
+    assert again.case.face_landmarks == placed and "at least 4" in again.fit_error
+    assert [json.loads(x)["kind"] for x in (case_dir / LOG_FILE).read_text().splitlines()] == ["edit", "undo", "redo"]
+
+
+def test_app_on_a_folder_that_is_not_a_case_exits_2_with_one_line(tmp_path, capsys):
+    from digibot import cli
+
+    assert cli.main(["app", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("digibot app:") and "case.json" in err and "\n" not in err
