@@ -134,6 +134,21 @@ def test_examiner_session_end_to_end(app):
     r, g, bl = (skull_px[..., i].astype(int) for i in range(3))
     bone = (r > 110) & (g > 100) & (bl > 70) & (r >= bl)
     assert 0.03 < bone.mean() < 0.8, bone.mean()
+    # the horizontal sweep at 0.5: the photograph left of the line, the skull right of it
+    page.select_option("#ov-mode", "sweep-h")
+    page.locator("#ov-slider").fill("0.5")
+    sweep = overlay_pixels(page).astype(int)
+    half = sweep.shape[1] // 2
+    assert np.abs(sweep[:, : half - 3] - photo_px[:, : half - 3]).mean() < 3
+    assert np.abs(sweep[:, half + 3:] - skull_px[:, half + 3:]).mean() < 3
+    # the outline: the photograph whole, the skull's silhouette in red over it
+    page.select_option("#ov-mode", "outline")
+    drawn_at = state(page)["fit_revision"]
+    page.wait_for_function("(r) => window.digibot.frames.at(-1).mode === 'outline'", arg=drawn_at)
+    line = overlay_pixels(page).astype(int)
+    red = (line[..., 0] > 200) & (line[..., 1] < 80) & (line[..., 2] < 80)
+    assert red.sum() > 200 and (np.abs(line - photo_px) > 30).any(axis=2).mean() < 0.2
+    page.select_option("#ov-mode", "blend")
     assert rec.errors == []
 
     # reload: the page shows what the server saved; the files on disk say the same
@@ -148,6 +163,16 @@ def test_examiner_session_end_to_end(app):
     log = [json.loads(line) for line in (case_dir / "edits.jsonl").read_text().splitlines()]
     assert len(log) == st["revision"] and log[-1]["changes"][0]["name"] == "nasion"
     assert (case_dir / "fit.json").is_file() and (case_dir / "landmarks_face.csv").is_file()
+
+    # the report, one click away: a tab that waits while digibot render's report of this fit is made (its
+    # rendering is render/'s, tested there, and takes longer than this test may)
+    with page.context.expect_page() as opened:
+        page.click("#report")
+    report = opened.value
+    report.wait_for_load_state("load", timeout=20_000)
+    assert report.url.endswith("/report") and f"revision {st['revision']}" in report.text_content("h1")
+    assert HOSTILE_ID in report.text_content("h1") and report.evaluate("() => window.pwned") is None
+    report.close()
 
     # undo (Ctrl+Z) puts nasion back; redo moves it again
     page.locator("body").click(position={"x": 5, "y": 5})

@@ -4,13 +4,14 @@ requests a second; a framework would add a dependency and nothing this needs).
     GET  /                 the page (static/index.html)      GET /static/...  its scripts, styles, three.js
     GET  /api/state        landmarks, suggestions, the fit    GET /api/mesh    the skull as float32/uint32 arrays
     GET  /api/photo        the original photograph's bytes    GET /files/REL   a file inside the case folder
-    GET  /report           render the report (if stale), then go to it
+    GET  /report           the report of the current fit (a page that waits while it renders)
     POST /api/edit         {"base": rev, "changes": [{"side", "name", "at" | null, "how"}]}
     POST /api/undo, /api/redo  {"base": rev}                  POST /api/import?name=FILE  a landmark file's bytes
 POSTs need the header `X-Digibot: 1` (a page elsewhere cannot send it without a CORS preflight, never granted).
 """
 from __future__ import annotations
 
+import html
 import json
 import mimetypes
 import struct
@@ -49,26 +50,50 @@ class App:
     def __init__(self, session: Session, host: str, token: str | None):
         self.session, self.host, self.token = session, host, token
         self.mesh = mesh_bytes(session.mesh)
-        self.report_revision = -1
+        self.report_revision = self.report_running = -1
+        self.report_error = ""
         self.report_lock = threading.Lock()
         self.port = 0
 
-    def report(self) -> str:
-        """Render the HTML report of the current fit into report/ unless it is of this revision already."""
-        from render.cli import render_case
-
+    def report(self) -> str | None:
+        """The report's URL when report/ holds the current fit's; else start rendering it (in the background: the
+        full report takes seconds to minutes) and return None. guard.Refused (409) when there is no fit."""
         s = self.session
         with self.report_lock:
             with s.lock:
                 case, fit, rev = s.case, s.fit, s.revision
             if fit is None:
                 raise guard.Refused(409, f"no fit to report: {s.fit_error}")
-            if rev != self.report_revision:
-                s.flush()  # case.json and fit.json on disk are the ones reported
-                render_case(case, fit, s.root / REPORT_DIR, case_path=s.case_path, fit_path=s.root / FIT_FILE,
-                            mesh=s.mesh, base=s.root)
+            if rev == self.report_revision:
+                return f"/files/{REPORT_DIR}/report.html"
+            if self.report_running != rev:
+                self.report_running, self.report_error = rev, ""
+                threading.Thread(target=self._render, args=(case, fit, rev), daemon=True).start()
+        return None
+
+    def _render(self, case, fit, rev: int) -> None:
+        from render.cli import render_case
+
+        s = self.session
+        try:
+            s.flush()  # case.json and fit.json on disk are the ones reported
+            render_case(case, fit, s.root / REPORT_DIR, case_path=s.case_path, fit_path=s.root / FIT_FILE,
+                        mesh=s.mesh, base=s.root)
+            with self.report_lock:
                 self.report_revision = rev
-        return f"/files/{REPORT_DIR}/report.html"
+        except Exception as e:  # shown on the waiting page; the trace goes to the terminal
+            traceback.print_exc(file=sys.stderr)
+            with self.report_lock:
+                self.report_error = f"{type(e).__name__}: {e}"
+        finally:
+            with self.report_lock:
+                if self.report_running == rev:
+                    self.report_running = -1
+
+
+WAITING = """<!doctype html><html lang="en"><head><meta charset="utf-8"><meta http-equiv="refresh" content="2">
+<title>Rendering the report</title></head><body><h1>Rendering the report of {case} (revision {rev})</h1>
+<p>This page reloads itself until the report is ready.</p><p>{error}</p></body></html>"""
 
 
 class Handler(BaseHTTPRequestHandler):
@@ -185,7 +210,12 @@ class Handler(BaseHTTPRequestHandler):
         if path == "/favicon.ico":
             return self._send(204, b"", "image/x-icon")
         if path == "/report":
-            return self._send(303, b"", "text/plain", {"Location": self.app.report()})
+            where = self.app.report()
+            if where is not None:
+                return self._send(303, b"", "text/plain", {"Location": where})
+            page = WAITING.format(case=html.escape(s.case.case_id), rev=s.revision,
+                                  error=html.escape(self.app.report_error))
+            return self._send(200, page.encode(), "text/html; charset=utf-8", csp=guard.REPORT_CSP)
         raise guard.Refused(404, f"no page '{path}'")
 
     def _post(self, url):
