@@ -53,12 +53,16 @@ def _drag(page, rng, names):
     page.mouse.move(x + dx / 2, y + dy / 2, steps=2)
     page.mouse.move(x + dx, y + dy, steps=2)
     page.mouse.up()
-    page.wait_for_function("""(n) => { const d = window.digibot.drags[n];
-        return d && d.revision !== null && window.digibot.frames.some((f) => f.revision === d.revision); }""",
-                           arg=n, timeout=30_000)
+    try:
+        page.wait_for_function("""(n) => { const d = window.digibot.drags[n];
+            return d && d.revision !== null && window.digibot.frames.some((f) => f.revision === d.revision); }""",
+                               arg=n, timeout=30_000)
+    except Exception:
+        raise RuntimeError(f"drag of {name} by ({dx:.0f}, {dy:.0f}) px got no frame: " + json.dumps(page.evaluate(
+            "(n) => [window.digibot.drags.slice(n), document.getElementById('status').textContent]", n))) from None
     return page.evaluate("""(n) => { const d = window.digibot.drags[n];
         const f = window.digibot.frames.find((f) => f.revision === d.revision);
-        return [f.t - d.t, window.digibot.app.state.fit_ms]; }""", n)
+        return [f.t - d.t, window.digibot.app.state.fit_ms, d.answered - d.t]; }""", n)
 
 
 def run(drags: int, demo_dir: Path | None) -> dict:
@@ -81,11 +85,13 @@ def run(drags: int, demo_dir: Path | None) -> dict:
                 names = [lm.name for lm in case.face_landmarks]
                 got = np.array([_drag(page, rng, names) for _ in range(drags)])
                 errors = list(rec.errors)
-    lat, fit = got[:, 0], got[:, 1]
+    lat, fit, answer = got[:, 0], got[:, 1], got[:, 2]
     return {"drag_to_overlay_ms_median": round(float(np.median(lat)), 1),
             "drag_to_overlay_ms_p95": round(float(np.percentile(lat, 95)), 1),
             "drag_to_overlay_ms_max": round(float(lat.max()), 1),
-            "fit_ms_median": round(float(np.median(fit)), 1), "drags": drags,
+            "fit_ms_median": round(float(np.median(fit)), 1),
+            "answer_ms_median": round(float(np.median(answer)), 1),  # pointerup to the server's answer in the page
+            "drags": drags,
             "app_start_s": round(start_s, 2), "page_ready_s": round(ready_s, 2),
             "viewport_px": list(VIEWPORT), "photo_px": [case.photo.width_px, case.photo.height_px],
             "page_errors": errors}

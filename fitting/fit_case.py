@@ -124,12 +124,15 @@ def tissue_offsets(case: Case, pairs, mesh):
 
 
 def fit_case(case: Case, solver: str = "exact", use_tissue: bool = True, robust: str | None = "auto",
-             base_dir: str | Path | None = None, seed: int | None = None, mesh=None) -> FitResult:
+             base_dir: str | Path | None = None, seed: int | None = None, mesh=None,
+             pair_check: bool = True) -> FitResult:
     """robust: 'huber', 'cauchy', None or 'none' (plain least squares) or 'auto': TISSUE_LOSS with the
     tissue model, plain least squares without it (bone as it is: no model error to be robust against),
     or whatever the solver supports (the paper's solvers minimize least squares only). A loss or seed
     the solver does not support is a ValueError. base_dir: where the case's relative paths start
-    (digibot.paths.case_dir of the case file)."""
+    (digibot.paths.case_dir of the case file). pair_check=False skips the tissue fit's leave-one-out check
+    of each pair (its pair_outlier warnings; most of the time of a fit with many pairs): the same camera,
+    for a caller that answers first and checks after (the workstation)."""
     robust = resolve_loss(solver, robust, TISSUE_LOSS if use_tissue else None)
     check_supported(solver, robust, seed)
     pairs = pairs_of(case)
@@ -182,7 +185,7 @@ def fit_case(case: Case, solver: str = "exact", use_tissue: bool = True, robust:
         res.message += (f"; no tissue depth for {missing}: generic prior {prior_depths[names.index(missing[0])]:.2f} "
                         f"± {UNKNOWN_TISSUE_SD_MM:g} mm (set them in the case's 'tissue')")
     loo = None
-    if tissue_fit is not None:
+    if tissue_fit is not None and pair_check:
         # the MAP skin points follow the observations (depths and directions are free within their priors), so a
         # misplaced landmark hides in its own residual and spreads over its neighbours: judge each pair by where
         # the OTHER pairs put it (leave-one-out, fitting/tissue_check.py)

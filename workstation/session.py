@@ -13,6 +13,7 @@ import json
 import os
 import threading
 import time
+import traceback
 from pathlib import Path
 from typing import Optional
 
@@ -22,6 +23,7 @@ from workstation import suggest
 CASE_FILE, FIT_FILE, LOG_FILE = "case.json", "fit.json", "edits.jsonl"
 FACE_FILE, SKULL_FILE = "landmarks_face.csv", "landmarks_skull.mrk.json"  # written beside the case, every edit
 APP_SOURCE = "digibot app"
+CHECK_AFTER_S = 0.3  # the pair check waits for this pause in the edits (a drag sequence is not slowed by it)
 SIDES = ("face", "skull")
 
 
@@ -48,14 +50,14 @@ class Session:
         self.photo_path = photo
         self.mesh = load_mesh(self.case, self.root)
         self.lock = threading.RLock()
-        self._dirty = threading.Condition(self.lock)  # the saver waits on it for a revision not yet on disk
-        self._saved = -1
+        self._dirty = threading.Condition(self.lock)  # the saver and the checker wait on it
+        self._saved = self._version = 0
+        self.fit_checked = True
         self.save_error = ""
         self.undo: list[list[dict]] = []
         self.redo: list[list[dict]] = []
         self.revision = 0
         self._replay()
-        self._saved = self.revision  # opening writes nothing (beyond what a replay had to repair)
         self.face_files = suggest.facial(self.case, self.root)
         self.skull_files = suggest.cranial_files(self.case, self.root)
         self.skull_reg: dict[str, suggest.Suggestion] = {}
@@ -65,7 +67,9 @@ class Session:
         self.fit_revision = -1
         self.fit_ms = 0.0
         self.refit()
+        self._saved = self._version  # opening writes nothing (beyond what a replay had to repair)
         threading.Thread(target=self._saver, daemon=True).start()
+        threading.Thread(target=self._checker, daemon=True).start()
         threading.Thread(target=self._register, daemon=True).start()
 
     # ------------------------------------------------------------ the log
@@ -237,25 +241,26 @@ class Session:
 
     def _saver(self) -> None:
         """The writer thread: the files follow the log a few ms behind, so an edit's answer waits only for the
-        log's fsync and the fit; several edits in a burst are written once."""
+        log's fsync and the fit; several edits in a burst are written once. `_version` counts every change of
+        the case or its fit (a pair check that completes changes the fit, not the revision)."""
         while True:
             with self._dirty:
-                while self._saved == self.revision:
+                while self._saved == self._version:
                     self._dirty.wait()
-                rev, case, fit = self.revision, self.case, self.fit
+                version, case, fit = self._version, self.case, self.fit
             try:
                 self._write_files(case, fit)
                 self.save_error = ""
             except OSError as e:  # the log has the edit; say so on the page and try again on the next edit
                 self.save_error = f"could not write the case files: {e}"
             with self._dirty:
-                self._saved = rev
+                self._saved = version
                 self._dirty.notify_all()
 
     def flush(self, timeout_s: float = 30.0) -> None:
-        """Wait until the files on disk are those of the current revision."""
+        """Wait until the files on disk are those of the current case and fit."""
         with self._dirty:
-            self._dirty.wait_for(lambda: self._saved == self.revision, timeout_s)
+            self._dirty.wait_for(lambda: self._saved == self._version, timeout_s)
 
     def paired_case(self) -> Case:
         """The case with only the facial landmarks whose cranial partner is placed: what can be fitted now."""
@@ -265,20 +270,50 @@ class Session:
         return self.case.model_copy(update={"face_landmarks": [f for f in self.case.face_landmarks if f.name in names]})
 
     def refit(self) -> None:
-        """Fit the current landmarks (the default: MAP tissue fit) and save fit.json, or say why not."""
+        """Fit the current landmarks (the default: the MAP tissue fit) without the pair check, which the checker
+        thread adds when the examiner pauses (it is most of the time of a fit with many pairs); or say why not."""
         from fitting.fit_case import FitFailed, fit_case
         from fitting.validate import FitInputError
 
         t0 = time.perf_counter()
         with self.lock:
             try:
-                self.fit = fit_case(self.paired_case(), base_dir=self.root, mesh=self.mesh)
+                self.fit = fit_case(self.paired_case(), base_dir=self.root, mesh=self.mesh, pair_check=False)
                 self.fit_error = ""
             except (FitInputError, FitFailed, ValueError) as e:
                 self.fit, self.fit_error = None, str(e)
+            self.fit_checked = self.fit is None
             self.fit_revision = self.revision
             self.fit_ms = (time.perf_counter() - t0) * 1e3
+            self._version += 1
             self._dirty.notify_all()
+
+    def _checker(self) -> None:
+        """The pair check (fit_case's leave-one-out pair_outlier warnings) of the current fit, once the case has
+        been still for CHECK_AFTER_S; the checked fit replaces the quick one (the same camera) and is saved."""
+        from fitting.fit_case import fit_case
+
+        while True:
+            with self._dirty:
+                while self.fit_checked:
+                    self._dirty.wait()
+                rev = self.revision
+            time.sleep(CHECK_AFTER_S)
+            with self._dirty:
+                if rev != self.revision or self.fit_checked:
+                    continue  # edited meanwhile: wait for the pause after that edit
+                case = self.paired_case()
+            try:
+                full = fit_case(case, base_dir=self.root, mesh=self.mesh)
+            except Exception:  # the quick fit stands; the check is only warnings
+                traceback.print_exc()
+                full = None
+            with self._dirty:
+                if rev == self.revision and not self.fit_checked:
+                    self.fit = full if full is not None else self.fit
+                    self.fit_checked = True
+                    self._version += 1
+                    self._dirty.notify_all()
 
     def _register(self) -> None:
         try:
@@ -306,7 +341,8 @@ class Session:
                                        for s in self.suggestions(side).values()] for side in SIDES},
                 "registration": self.registration,
                 "fit": None if self.fit is None else _fit_view(self.fit),
-                "fit_error": self.fit_error, "fit_revision": self.fit_revision, "fit_ms": round(self.fit_ms, 1),
+                "fit_error": self.fit_error, "fit_revision": self.fit_revision, "fit_checked": self.fit_checked,
+                "fit_ms": round(self.fit_ms, 1),
                 "rows": _rows(c, self.suggestions("face"), self.suggestions("skull")),
                 "can_undo": bool(self.undo), "can_redo": bool(self.redo), "save_error": self.save_error,
             }

@@ -51,9 +51,10 @@ class App {
   }
 
   // edits are sent one after another, each on top of the revision the previous one returned
-  edit(changes) {
+  edit(changes, onAnswer = null) {
     const run = async () => {
       const st = await this.post('/api/edit', { base: this.state.revision, changes });
+      if (onAnswer) onAnswer(st);
       this.status('');
       this.setState(st);
       return st;
@@ -75,6 +76,17 @@ class App {
     if (!r.ok) return this.status(j.error);
     this.status(`imported ${j.stored}: its points are suggestions`);
     this.setState(j.state);
+  }
+
+  // the server adds the pair check (its warnings) once the edits pause: fetch it then, if nothing changed since
+  async awaitCheck(revision) {
+    if (this.checking === revision) return;
+    this.checking = revision;
+    await new Promise((res) => setTimeout(res, 700));
+    this.checking = null;
+    if (this.state.revision !== revision) return;
+    const st = await this.get('/api/state');
+    if (st.revision === this.state.revision) this.setState(st);
   }
 
   async poll() {
@@ -110,6 +122,10 @@ class App {
       ? `fit: ${f.residuals.length} pairs, RMS ${f.rms_px.toFixed(2)} px, f35 ${f.camera.focal_35mm.toFixed(1)} mm` +
         ` (${st.fit_ms} ms)${f.warnings.length ? ` — ${f.warnings.length} warning(s)` : ''}`
       : '';
+    if (f && !st.fit_checked) {
+      $('fit-summary').textContent += ' — checking pairs…';
+      this.awaitCheck(st.revision);
+    }
     if (!f) this.status(st.fit_error ? `no fit yet: ${st.fit_error}` : '');
     else if (st.save_error) this.status(st.save_error);
     this.renderList();
@@ -208,9 +224,10 @@ class App {
 
   // the end of a drag: a placed landmark is moved; a ghost dragged becomes a moved suggestion
   drop(side, name, at) {
-    const drag = { t: performance.now(), side, name, revision: null };
+    const drag = { t: performance.now(), side, name, revision: null, answered: null };
     window.digibot.drags.push(drag);
-    return this.edit([{ side, name, at, how: 'move' }]).then((st) => { drag.revision = st.revision; });
+    const answered = (st) => { drag.revision = st.revision; drag.answered = performance.now(); };
+    return this.edit([{ side, name, at, how: 'move' }], answered);
   }
 
   wire() {

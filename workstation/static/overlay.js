@@ -52,7 +52,9 @@ export class OverlayPane {
     this.app = app;
     this.box = document.createElement('div');
     this.box.className = 'ov-box';
-    this.renderer = new THREE.WebGLRenderer({ antialias: true, alpha: true, preserveDrawingBuffer: true });
+    // no MSAA and Lambert shading: the overlay is redrawn after every edit, and on a machine without a GPU
+    // (SwiftShader) multisampling and PBR shading are most of a frame's cost
+    this.renderer = new THREE.WebGLRenderer({ antialias: false, alpha: true });
     this.renderer.setPixelRatio(1);
     this.renderer.domElement.className = 'gl';
     this.renderer.domElement.id = 'overlay-gl';
@@ -63,7 +65,8 @@ export class OverlayPane {
     this.box.append(this.renderer.domElement, this.canvas, this.svg);
     view.append(this.box);
     this.scene = new THREE.Scene();
-    this.mesh = new THREE.Mesh(geometry, new THREE.MeshStandardMaterial({ color: BONE, roughness: 0.8, metalness: 0 }));
+    this.mesh = new THREE.Mesh(geometry,
+      new THREE.MeshLambertMaterial({ color: BONE, side: THREE.DoubleSide }));
     this.scene.add(this.mesh);
     this.scene.add(new THREE.AmbientLight(0xffffff, 0.35));
     this.key = new THREE.DirectionalLight(0xffffff, 2.0);
@@ -147,7 +150,9 @@ export class OverlayPane {
   }
 
   update(st) {
+    const same = st.fit && this.fit && st.fit_revision === this.revision && st.fit.rms_px === this.fit.rms_px;
     this.fit = st.fit;
+    if (same && this.w) { this.drawMarks(); return; }  // the pair check arrived: the same camera, no new frame
     this.revision = st.fit_revision;
     if (!this.w) this.layout();
     this.frame();

@@ -33,6 +33,7 @@ export class PhotoPane {
     view.addEventListener('pointerdown', (e) => this.onDown(e));
     view.addEventListener('pointermove', (e) => this.onMove(e));
     view.addEventListener('pointerup', (e) => this.onUp(e));
+    view.addEventListener('pointercancel', () => { this.drag = null; this.draw(); });  // put the marker back
     new ResizeObserver(() => this.fit()).observe(view);
   }
 
@@ -112,6 +113,7 @@ export class PhotoPane {
 
   onDown(e) {
     if (e.button !== 0 && e.button !== 1) return;
+    e.preventDefault();  // no text selection and no native drag of the image or a label: those cancel the pointer
     const g = e.target.closest && e.target.closest('g.mark');
     this.view.setPointerCapture(e.pointerId);
     this.drag = { x: e.clientX, y: e.clientY, tx: this.tx, ty: this.ty, moved: false,

@@ -29,7 +29,7 @@ export class SkullPane {
     view.append(this.renderer.domElement);
     this.scene = new THREE.Scene();
     this.scene.background = new THREE.Color(0x0b0c0d);
-    const bone = new THREE.MeshStandardMaterial({ color: BONE, roughness: 0.8, metalness: 0, side: THREE.DoubleSide });
+    const bone = new THREE.MeshLambertMaterial({ color: BONE, side: THREE.DoubleSide });
     this.mesh = new THREE.Mesh(this.geometry, bone);
     this.scene.add(this.mesh);
     const s = this.geometry.boundingSphere;
@@ -60,6 +60,12 @@ export class SkullPane {
     el.addEventListener('pointerdown', (e) => this.onDown(e));
     el.addEventListener('pointermove', (e) => this.onMove(e));
     el.addEventListener('pointerup', (e) => this.onUp(e));
+    el.addEventListener('pointercancel', () => {
+      this.drag = null;
+      this.controls.enabled = true;
+      this.shown = null;  // put the landmark back where the state has it
+      this.update(this.app.state);
+    });
     new ResizeObserver(() => this.resize()).observe(view);
     this.resize();
   }
@@ -80,6 +86,10 @@ export class SkullPane {
 
   update(st) {
     const sel = this.app.name('skull');
+    // redrawn only when what it shows changed (a facial edit leaves it as it is: one WebGL frame less per edit)
+    const key = JSON.stringify([sel, st.skull, st.suggestions.skull]);
+    if (key === this.shown) return;
+    this.shown = key;
     const kids = [];
     const add = (name, at, mat, ghost) => {
       const m = new THREE.Mesh(this.sphere, name === sel && !ghost ? this.mat.sel : mat);
@@ -132,7 +142,10 @@ export class SkullPane {
     this.controls.enabled = true;
     if (!d) return;
     if (d.obj && d.moved) {
-      if (d.at) this.app.drop('skull', d.obj.userData.name, d.at);
+      if (d.at) {
+        this.app.drop('skull', d.obj.userData.name, d.at)
+          .catch(() => { this.shown = null; this.update(this.app.state); });  // refused: back where it was
+      }
     } else if (d.obj && d.obj.userData.ghost) {
       const g = this.app.byName.ghostskull[d.obj.userData.name];
       this.app.edit([{ side: 'skull', name: g.name, at: g.at, how: 'accept' }]);
