@@ -214,3 +214,22 @@ def test_app_on_a_folder_that_is_not_a_case_exits_2_with_one_line(tmp_path, caps
     assert cli.main(["app", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("digibot app:") and "case.json" in err and "\n" not in err
+
+
+def test_the_quick_fit_has_the_checked_fits_camera_and_the_check_follows(case_dir):
+    from fitting.fit_case import fit_case
+
+    s = Session(case_dir)
+    s.import_file(DLIB.name, DLIB.read_bytes())
+    st = s.state()
+    s.edit(st["revision"], [s.change("face", g["name"], g["at"], "accept") for g in st["suggestions"]["face"]])
+    quick = fit_case(s.paired_case(), base_dir=case_dir, mesh=s.mesh, pair_check=False)
+    full = fit_case(s.paired_case(), base_dir=case_dir, mesh=s.mesh)
+    assert quick.camera == full.camera and quick.residuals == full.residuals
+    assert [w for w in full.warnings if w.code != "pair_outlier"] == quick.warnings
+    # the session answers with the quick fit; the checker (after the pause) puts the checked one in fit.json
+    assert s.fit.camera == full.camera
+    with s._dirty:
+        assert s._dirty.wait_for(lambda: s.fit_checked, 30)
+    s.flush()
+    assert json.loads((case_dir / "fit.json").read_text())["warnings"] == full.model_dump(mode="json")["warnings"]
