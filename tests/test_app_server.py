@@ -190,6 +190,20 @@ def test_the_log_is_replayed_over_files_a_crash_left_behind(case_dir):
     again = Session(case_dir)
     assert again.case == good and again.revision == 2
     assert Case.load(case_dir / "case.json") == good  # repaired on disk too
+    assert len((case_dir / LOG_FILE).read_text().splitlines()) == 2  # the torn line gone: the next edit appends
+
+
+def test_a_log_damaged_before_its_last_line_is_refused_in_one_line(case_dir, capsys):
+    from digibot import cli
+
+    s = Session(case_dir)
+    _accept_faces(s, 2)
+    s.undo_redo(s.revision, "undo")
+    lines = (case_dir / LOG_FILE).read_text().splitlines()
+    (case_dir / LOG_FILE).write_text(lines[0].replace('"edit"', '"edlt"') + "\n" + lines[1] + "\n")
+    assert cli.main(["app", str(case_dir)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "edits.jsonl: line 1" in err and "kind" in err and "\n" not in err
 
 
 def test_undo_and_redo_survive_a_restart_and_stale_edits_are_refused(case_dir):

@@ -15,9 +15,12 @@ import threading
 import time
 import traceback
 from pathlib import Path
-from typing import Optional
+from typing import Literal, Optional
 
-from digibot.schemas import Case, FitResult, Landmark2D, Landmark3D, Origin
+from pydantic import Field, ValidationError
+
+from digibot.errors import validation_message
+from digibot.schemas import Case, FitResult, Landmark2D, Landmark3D, Origin, Strict
 from workstation import suggest
 
 CASE_FILE, FIT_FILE, LOG_FILE = "case.json", "fit.json", "edits.jsonl"
@@ -25,6 +28,24 @@ FACE_FILE, SKULL_FILE = "landmarks_face.csv", "landmarks_skull.mrk.json"  # writ
 APP_SOURCE = "digibot app"
 CHECK_AFTER_S = 0.3  # the pair check waits for this pause in the edits (a drag sequence is not slowed by it)
 SIDES = ("face", "skull")
+
+
+class Change(Strict):
+    """One landmark set (after) or removed (after None); `before` is what undo puts back (None: not there)."""
+
+    side: Literal["face", "skull"]
+    name: str
+    before: Optional[dict]
+    after: Optional[dict]
+
+
+class LogEntry(Strict):
+    """One line of edits.jsonl: the revision it made, when (UTC), and what."""
+
+    revision: int = Field(ge=1)
+    time: str
+    kind: Literal["edit", "undo", "redo"]
+    changes: list[Change] = Field(min_length=1)
 
 
 class Stale(Exception):
@@ -78,12 +99,18 @@ class Session:
         log = self.root / LOG_FILE
         if not log.is_file():
             return
+        lines = log.read_text().splitlines()
         entries = []
-        for line in log.read_text().splitlines():
+        for i, line in enumerate(lines):
             try:
-                entries.append(json.loads(line))
-            except json.JSONDecodeError:
-                break  # a torn last line (a crash mid-append): everything before it stands
+                entries.append(LogEntry.model_validate_json(line).model_dump(mode="json"))
+            except ValidationError as e:
+                if i < len(lines) - 1:
+                    raise ValueError(f"{log}: line {i + 1}: {validation_message(e)}") from None
+                # a torn last line (a crash mid-append): everything before it stands, and it goes
+                from digibot.atomic import write_atomic
+
+                write_atomic(log, "".join(f"{ln}\n" for ln in lines[:-1]).encode())
         for e in entries:
             if e["kind"] == "edit":
                 self.undo.append(e["changes"])
