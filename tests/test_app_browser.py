@@ -183,6 +183,34 @@ def test_examiner_session_end_to_end(app):
     red = at_revision(page, und["revision"] + 1)
     assert next(lm for lm in red["skull"] if lm["name"] == "nasion") == new
 
+    # Delete removes the selected cranial landmark (its suggestion comes back); a click on the bone places it
+    page.click('#landmarks td[data-side="skull"][data-name="rhinion"]')
+    page.keyboard.press("Delete")
+    st = at_revision(page, red["revision"] + 1)
+    assert "rhinion" not in {lm["name"] for lm in st["skull"]}
+    assert "rhinion" in {g["name"] for g in st["suggestions"]["skull"]}
+    x, y = page.evaluate("() => window.digibot.app.skull.screenOf('glabella')")
+    page.mouse.click(x, y - 25)  # the frontal bone above glabella
+    st = at_revision(page, st["revision"] + 1)
+    placed = next(lm for lm in st["skull"] if lm["name"] == "rhinion")
+    assert placed["origin"]["kind"] == "examiner"
+    glab = next(lm for lm in st["skull"] if lm["name"] == "glabella")
+    assert placed["xyz_mm"][2] > glab["xyz_mm"][2] + 2  # above it (+z up), on the surface (the server checks)
+
+    # N selects the next row whose facial landmark is not placed; a click on the photograph places it there
+    page.click('#landmarks td[data-side="face"][data-name="soft_glabella"]')
+    page.keyboard.press("n")
+    row = page.evaluate("() => window.digibot.app.row()")
+    assert row["facial"] and row["facial"] not in {lm["name"] for lm in st["face"]} and row["facial"] != "soft_glabella"
+    v = page.locator("#photo-view").bounding_box()
+    cx, cy = v["x"] + v["width"] / 2, v["y"] + v["height"] / 2
+    k, tx, ty = page.evaluate("() => { const p = window.digibot.app.photo; return [p.k, p.tx, p.ty]; }")
+    page.mouse.click(cx, cy)
+    st = at_revision(page, st["revision"] + 1)
+    lm = next(lm for lm in st["face"] if lm["name"] == row["facial"])
+    want = ((cx - v["x"] - tx) / k - 0.5, (cy - v["y"] - ty) / k - 0.5)
+    assert np.allclose(lm["uv_px"], want, atol=0.5) and lm["origin"]["kind"] == "examiner"
+
 
 def test_a_second_tab_cannot_save_over_newer_edits(app):
     _, url, browser, page, rec = app
