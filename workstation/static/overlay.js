@@ -68,9 +68,9 @@ export class OverlayPane {
     this.mesh = new THREE.Mesh(geometry,
       new THREE.MeshLambertMaterial({ color: BONE, side: THREE.DoubleSide }));
     this.scene.add(this.mesh);
-    this.scene.add(new THREE.AmbientLight(0xffffff, 0.35));
-    this.key = new THREE.DirectionalLight(0xffffff, 2.0);
-    this.head = new THREE.DirectionalLight(0xffffff, 1.2);
+    this.scene.add(new THREE.AmbientLight(0xffffff, 0.25));
+    this.key = new THREE.DirectionalLight(0xffffff, 1.0);
+    this.head = new THREE.DirectionalLight(0xffffff, 0.6);
     this.scene.add(this.key, this.key.target, this.head, this.head.target);
     this.camera = new THREE.Camera();
     this.camera.matrixAutoUpdate = false;

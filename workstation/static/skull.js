@@ -37,8 +37,8 @@ export class SkullPane {
     this.camera.up.set(0, 0, 1);  // +z up
     // face-on, a little from the skull's right: +x is the face, so the camera sits on +x
     this.camera.position.copy(s.center).add(new THREE.Vector3(3.6, -1.2, 0.6).multiplyScalar(s.radius));
-    this.scene.add(new THREE.HemisphereLight(0xffffff, 0x444444, 1.2));
-    this.headlight = new THREE.DirectionalLight(0xffffff, 1.6);
+    this.scene.add(new THREE.HemisphereLight(0xffffff, 0x444444, 0.7));
+    this.headlight = new THREE.DirectionalLight(0xffffff, 1.1);
     this.camera.add(this.headlight);
     this.headlight.position.set(-0.5, 0.6, 1);
     this.scene.add(this.camera);
