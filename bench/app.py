@@ -44,7 +44,9 @@ def _demo(tmp: Path) -> Path:
 
 def _drag(page, rng, names):
     name = names[rng.integers(len(names))]
-    b = page.locator(f'#photo-view g.mark[data-name="{name}"] circle.lm').bounding_box()
+    b = None
+    while b is None:  # None while the markers are being redrawn
+        b = page.locator(f'#photo-view g.mark[data-name="{name}"] circle.lm').bounding_box()
     x, y = b["x"] + b["width"] / 2, b["y"] + b["height"] / 2
     dx, dy = (rng.uniform(4, 16, 2) * rng.choice([-1, 1], 2)).tolist()
     n = page.evaluate("() => window.digibot.drags.length")

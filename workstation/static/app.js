@@ -249,7 +249,11 @@ class App {
       else if (k === 'a' && e.shiftKey) this.acceptAll(this.side);
       else if (k === 'a') this.acceptSelected();
       else if (k === 'delete' || k === 'backspace') this.removeSelected();
-      else if (k === 'tab') { e.preventDefault(); this.setSide(this.side === 'face' ? 'skull' : 'face'); this.renderList(); }
+      else if (k === 'tab') {
+        e.preventDefault();
+        this.setSide(this.side === 'face' ? 'skull' : 'face');
+        this.renderList();
+      }
     });
   }
 }

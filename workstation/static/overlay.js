@@ -1,5 +1,5 @@
 // The overlay pane: the skull rendered through the fitted camera (OpenCV pinhole, px of the original photograph)
-// under the photograph, as in render/overlay.py: out = α · photo + (1 − α) · skull (α = 0 the skull, 1 the photo);
+// under the photograph, as in render/overlay.py: out = α · photo + (1 − α) · skull (α = 0 skull, 1 photo);
 // or sweeps (photo on one side of a line), or the outline (silhouette red, inner edges yellow, over the photo);
 // residual arrows (projected cranial -> observed facial) and the fit's 95 % ellipses on top. Each frame drawn is
 // tagged with the fit's revision (canvas.dataset.revision, window.digibot.frames).
@@ -36,7 +36,8 @@ const EDGE_SHADER = {
       vec4 a = texture2D(tNormal, vUv + vec2(texel.x, 0.0)), b = texture2D(tNormal, vUv - vec2(texel.x, 0.0));
       vec4 d = texture2D(tNormal, vUv + vec2(0.0, texel.y)), e = texture2D(tNormal, vUv - vec2(0.0, texel.y));
       float m = step(0.5, c.a);
-      float edge = abs(m - step(0.5, a.a)) + abs(m - step(0.5, b.a)) + abs(m - step(0.5, d.a)) + abs(m - step(0.5, e.a));
+      float edge = abs(m - step(0.5, a.a)) + abs(m - step(0.5, b.a))
+                 + abs(m - step(0.5, d.a)) + abs(m - step(0.5, e.a));
       if (edge > 0.0) { gl_FragColor = vec4(1.0, 0.16, 0.16, 1.0); return; }
       if (m < 0.5) { gl_FragColor = vec4(0.0); return; }
       vec3 n = c.rgb * 2.0 - 1.0;
@@ -250,14 +251,17 @@ export class OverlayPane {
         const ang = Math.atan2(v - q, u - p), L = 6 * k;
         if (Math.hypot(u - p, v - q) > L) {
           const tip = (s) => `${u - L * Math.cos(ang + s)},${v - L * Math.sin(ang + s)}`;
-          svgEl('polyline', { class: 'arrow', points: `${tip(0.45)} ${u},${v} ${tip(-0.45)}`, 'stroke-width': sw }, arrows);
+          const points = `${tip(0.45)} ${u},${v} ${tip(-0.45)}`;
+          svgEl('polyline', { class: 'arrow', points, 'stroke-width': sw }, arrows);
         }
         svgEl('path', { class: 'proj', d: `M${p - 5 * k},${q}H${p + 5 * k}M${p},${q - 5 * k}V${q + 5 * k}`,
           'stroke-width': sw }, marks);
         if (r.ellipse_cov_px2) ellipses.append(this.ellipse(p, q, r.ellipse_cov_px2, sw));
       }
     }
-    for (const l of st.face) svgEl('circle', { class: 'lm', cx: l.uv_px[0], cy: l.uv_px[1], r: 5 * k, 'stroke-width': sw }, marks);
+    for (const l of st.face) {
+      svgEl('circle', { class: 'lm', cx: l.uv_px[0], cy: l.uv_px[1], r: 5 * k, 'stroke-width': sw }, marks);
+    }
     this.svg.replaceChildren(ellipses, arrows, marks);
   }
 

@@ -33,7 +33,7 @@ export class PhotoPane {
     view.addEventListener('pointerdown', (e) => this.onDown(e));
     view.addEventListener('pointermove', (e) => this.onMove(e));
     view.addEventListener('pointerup', (e) => this.onUp(e));
-    view.addEventListener('pointercancel', () => { this.drag = null; this.draw(); });  // put the marker back
+    view.addEventListener('pointercancel', () => { this.drag = null; this.shown = null; this.draw(); });  // put it back
     new ResizeObserver(() => this.fit()).observe(view);
   }
 
@@ -91,6 +91,10 @@ export class PhotoPane {
     if (!st || !this.size) return;
     const r = MARK_PX / this.k;
     const sel = this.app.name('face');
+    // rebuilt only when what it shows changed: a state that brings nothing new (the pair check) leaves it be
+    const key = JSON.stringify([this.k, sel, st.face, st.suggestions.face]);
+    if (key === this.shown && !this.drag) return;
+    this.shown = key;
     const kids = [];
     const mark = (cls, name, [u, v], ghost) => {
       const g = svgEl('g', { class: 'mark', 'data-name': name, 'data-ghost': ghost ? '1' : '0' });
@@ -120,7 +124,11 @@ export class PhotoPane {
       name: g ? g.dataset.name : null, ghost: g ? g.dataset.ghost === '1' : false, g };
     if (g) {
       const i = this.app.state.rows.findIndex((r) => r.facial === g.dataset.name);
-      if (i >= 0 && i !== this.app.sel) { this.app.sel = i; this.app.renderList(); this.app.skull.update(this.app.state); }
+      if (i >= 0 && i !== this.app.sel) {
+        this.app.sel = i;
+        this.app.renderList();
+        this.app.skull.update(this.app.state);
+      }
     }
   }
 
@@ -146,11 +154,13 @@ export class PhotoPane {
     this.drag = null;
     if (!d) return;
     const at = this.toPhoto(e);
-    if (d.name && d.moved) this.app.drop('face', d.name, at);
+    if (d.name && d.moved) {
+      this.app.drop('face', d.name, at).catch(() => { this.shown = null; this.draw(); });  // refused: put it back
+    }
     else if (d.name && d.ghost) {
       const g = this.app.byName.ghostface[d.name];
       this.app.edit([{ side: 'face', name: d.name, at: g.at, how: 'accept' }]);
     } else if (!d.moved && !d.name) this.app.place('face', at);
-    else if (!d.moved) this.draw();
+    else if (!d.moved) { this.shown = null; this.draw(); }
   }
 }
