@@ -11,8 +11,9 @@ generator unlike the fit's prior). Photographs are landmark projections (matchin
 (careful manual placement) or 5 px (a detector); landmark sets 6 and 10 (bench/fit.py's) and all
 visible. Matched: a photograph against its own skull; mismatched: the same photograph against the 5
 skulls of its base family nearest by Procrustes distance of the cranial landmarks plus RANDOM_MISMATCHES
-random ones of the family. The fit is today's, as `digibot fit` runs it (matching.compare.TodayModel:
-fitting.fit_case.solve_with_focal_prior; `--fit free` for its two-pass core, ~10x faster).
+random ones of the family. The fit is the tissue MAP fit `digibot fit` runs by default (matching.compare.MapModel,
+~6 ms a comparison); `--model previous` the fit before it (matching.compare.PreviousModel, `--fit free` for its
+two-pass core).
 
 Three folds by base skull: each calibrates (matching/calibration.py: logistic fusion of the scores,
 ELUB-bounded, 200 bootstrap refits by training skull) on two base skulls' families and tests on the
@@ -42,13 +43,18 @@ from matching import metrics as M
 from matching import population as P
 from matching import synthetic as Y
 from matching.calibration import fit_calibration
-from matching.compare import TodayModel, compare_pair
+from matching.compare import MapModel, PreviousModel, compare_pair
 from matching.scores import SCORES
 
 SETS = {"6": lmk.SET_6, "10": lmk.SET_10, "all": None}
 NEAREST = 5
 RANDOM_MISMATCHES = 4
 YAW_BINS = ((0, 15), (15, 30), (30, 45))
+# The scores fused into the LR, per model. The MAP model's were chosen on a selection run of another seed
+# (--quick --seed 1; the reported runs use seed 0, whose persons the selection never saw): the two ratio
+# scores put skulls with few and many landmarks on one scale, and adding residual, tissue or nasal_ratio
+# lowered the pooled test AUC and raised cllr there (docs/matching.md). --features overrides.
+FUSED = {"map": ("map_prior_ratio", "map_cost_ratio"), "previous": ("residual", "tissue", "nasal_ratio")}
 G: dict = {}  # the population, shared with forked workers
 
 
@@ -74,13 +80,13 @@ def _candidates(i, rng):
 
 def _task(job):
     """All comparisons of one person's photographs in one setting: rows of numbers."""
-    i, key, sigma, cranial_set, faces, size_norm = job
+    i, key, sigma, cranial_set, faces, size_norm, noise = job
     model = G["model"]
     person = G["persons"][i]
     rows = []
     for c, (face, draw) in enumerate(faces):
         rng = np.random.default_rng([G["seed"], 99, i, c, int(sigma), len(cranial_set or ())])
-        photo, cam = Y.photograph(face, person, draw, cranial_set, sigma, rng, f"{person.name}/{c}")
+        photo, cam = Y.photograph(face, person, draw, cranial_set, sigma, rng, f"{person.name}/{c}", noise)
         if photo is None:
             continue
         yaw = abs(draw.yaw_deg)
@@ -100,12 +106,12 @@ def _task(job):
 COLS = ["photo_skull", "cand_skull", "camera", "label", "assessable", "abs_yaw", "pairs", "procrustes"] + list(SCORES)
 
 
-def run_comparisons(args, settings, faces, size_norm=False, pool=None):
+def run_comparisons(args, settings, faces, size_norm=False, pool=None, noise="gauss"):
     """Every comparison of every setting (key -> (sigma px, cranial set)): key -> rows (n, len(COLS))."""
     jobs = []
     for key, (sigma, cset) in settings.items():
         for i in range(len(G["persons"])):
-            jobs.append((i, key, sigma, cset, faces[i], size_norm))
+            jobs.append((i, key, sigma, cset, faces[i], size_norm, noise))
     out = {k: [] for k in settings}
     it = pool.imap_unordered(_task, jobs, chunksize=4) if pool else map(_task, jobs)
     for n, (key, rows) in enumerate(it):
@@ -116,7 +122,7 @@ def run_comparisons(args, settings, faces, size_norm=False, pool=None):
 
 
 def _features(A, train):
-    ok = [k for k in SCORES if np.isfinite(A[train, COLS.index(k)]).mean() > 0.9]
+    ok = [k for k in G["fused"] if np.isfinite(A[train, COLS.index(k)]).mean() > 0.9]
     X = A[:, [COLS.index(k) for k in ok]]
     mean = np.nanmean(X[train], axis=0)
     X = np.where(np.isfinite(X), X, mean)  # a missing score counts as the training mean
@@ -220,61 +226,94 @@ def lr_block(a, raw, llr, n_boot, seed):
     return {"comparisons": int(len(a)), "lr": lr_report(raw, llr, a[:, 3], a[:, 0], n_boot, seed)}
 
 
-def real_pairs(args, models, model):
-    """head-bielefeld's skin landmarks through 50 cameras against its own skull and the others."""
+HEADS = {"bielefeld": "head-bielefeld-landmarks.json", "vtk": "head-vtk-landmarks.json"}
+
+
+def _head(name):
+    """(skull Skull, skin trimesh, skin landmarks) of a real head file in tests/data, or None if absent."""
     import trimesh
 
-    head = lmk.load_head(REPO / "tests" / "data" / "head-bielefeld-landmarks.json")
-    skin_path = (REPO / head.skin.mesh).resolve()
-    if "bielefeld" not in G["base_names"] or not skin_path.exists():
-        return {"skipped": "../shared/data/head-bielefeld absent"}
-    skin = trimesh.load(skin_path, force="mesh", process=False)
-    Mx = np.asarray(head.skin.transform_matrix, float)
-    skin.vertices = np.asarray(skin.vertices) @ Mx[:3, :3].T + Mx[:3, 3]
-    face = head.skin.as_dict()
-    bases = {b.name: b for b in G["bases"]}
-    cal = models.get("bielefeld")
-    if cal is None:
-        return {"skipped": "no fold model tested on bielefeld"}
+    head = lmk.load_head(REPO / "tests" / "data" / HEADS[name])
+    meshes = []
+    for part in (head.skull, head.skin):
+        path = (REPO / part.mesh).resolve()
+        if not path.exists():
+            return None
+        m = trimesh.load(path, force="mesh", process=False)
+        if part.transform_matrix is not None:  # None: the mesh is already in the skull frame
+            Mx = np.asarray(part.transform_matrix, float)
+            m.vertices = np.asarray(m.vertices) @ Mx[:3, :3].T + Mx[:3, 3]
+        meshes.append(m)
+    skull = P._with_normals(name, meshes[0], {k: np.asarray(v, float) for k, v in head.skull.as_dict().items()})
+    return skull, meshes[1], {k: np.asarray(v, float) for k, v in head.skin.as_dict().items()}
+
+
+def _real_photo(skin, face, names, c, seed, rng):
+    """A PhotoRecord of the skin landmarks `face` seen by camera c (seeded), visible by ray-casting the skin."""
+    from fitting.synthetic import place_camera
+    from matching.records import PhotoRecord
+
+    draw = Y.draw_camera(np.random.default_rng([seed, 7, c]))
+    X = np.array([face[lmk.FACIAL_OF[n]] for n in names])
+    width = float(np.linalg.norm(face["soft_zygion_l"] - face["soft_zygion_r"]))
+    cam = place_camera(draw, X.mean(axis=0), width)
+    Cc = -cam.R.T @ cam.t
+    D = X - Cc
+    dist = np.linalg.norm(D, axis=1)
+    loc, idx, _ = skin.ray.intersects_location(np.repeat(Cc[None], len(X), 0), D / dist[:, None], multiple_hits=False)
+    first = np.full(len(X), np.inf)
+    first[idx] = np.linalg.norm(loc - Cc, axis=1)
+    uv = cam.project(X) + rng.normal(0, 2.0, (len(X), 2))
+    seen = (first >= dist - 1.0) & (uv[:, 0] >= 0) & (uv[:, 0] < cam.width_px) & (uv[:, 1] >= 0) \
+        & (uv[:, 1] < cam.height_px)
+    if seen.sum() < 4:
+        return None, draw
+    return PhotoRecord(photo_id=f"skin/{c}", width_px=cam.width_px, height_px=cam.height_px,
+                       landmarks={lmk.FACIAL_OF[n]: tuple(uv[k]) for k, n in enumerate(names) if seen[k]}), draw
+
+
+def real_pairs(args, models, model):
+    """Each real head's skin landmarks through real_cameras cameras against its own skull (matches) and the
+    other real skulls (mismatches), under the fold model that did not train on that head's family."""
+    heads = {n: _head(n) for n in HEADS}
+    skulls = {"oded": P.load_oded(), **{n: h[0] for n, h in heads.items() if h is not None}}
     out = {}
-    rng = np.random.default_rng(args.seed + 5)
-    for cand in ("bielefeld", "oded", "vtk"):
-        lrs = []
-        for c in range(args.real_cameras):
-            draw = Y.draw_camera(np.random.default_rng([args.seed, 7, c]))
-            names = [n for n in bases["bielefeld"].landmarks if lmk.FACIAL_OF.get(n) in face]
-            from fitting.synthetic import place_camera
-
-            X = np.array([face[lmk.FACIAL_OF[n]] for n in names])
-            width = float(np.linalg.norm(face["soft_zygion_l"] - face["soft_zygion_r"]))
-            cam = place_camera(draw, X.mean(axis=0), width)
-            Cc = -cam.R.T @ cam.t
-            D = X - Cc
-            dist = np.linalg.norm(D, axis=1)
-            loc, idx, _ = skin.ray.intersects_location(np.repeat(Cc[None], len(X), 0), D / dist[:, None],
-                                                       multiple_hits=False)
-            first = np.full(len(X), np.inf)
-            first[idx] = np.linalg.norm(loc - Cc, axis=1)
-            uv = cam.project(X) + rng.normal(0, 2.0, (len(X), 2))
-            seen = first >= dist - 1.0
-            if seen.sum() < 4:
-                continue
-            from matching.records import PhotoRecord
-
-            photo = PhotoRecord(photo_id=f"bielefeld-skin/{c}", width_px=cam.width_px, height_px=cam.height_px,
-                                landmarks={lmk.FACIAL_OF[n]: tuple(uv[k]) for k, n in enumerate(names) if seen[k]})
-            r = compare_pair(Y.skull_record(bases[cand]), photo, model)
-            if not r.assessable:
-                continue
-            x = np.array([[np.nan if r.scores.get(f) is None else r.scores[f] for f in cal.features]])
-            x = np.where(np.isfinite(x), x, np.asarray(cal.mean))
-            lrs.append(float(cal.llr(x)[0]))
-        out[f"bielefeld_skin_on_{cand}_skull"] = {
-            "match": cand == "bielefeld", "assessed": len(lrs),
-            "median_log10_lr": float(np.median(lrs)) if lrs else None,
-            "fraction_lr_above_1": float(np.mean(np.array(lrs) > 0)) if lrs else None}
-    out["note"] = ("head-vtk has no skin landmarks yet (the soft-tissue issue places them), so its skin "
-                   "is not compared; head-bielefeld's skin is a model template, not a person")
+    for skin_name, h in heads.items():
+        if h is None:
+            out[f"{skin_name}_skin"] = {"skipped": "mesh absent (../shared/data)"}
+            continue
+        cal = models.get(skin_name)
+        if cal is None:
+            out[f"{skin_name}_skin"] = {"skipped": f"no fold model tested on {skin_name}"}
+            continue
+        _, skin, face = h
+        rng = np.random.default_rng([args.seed, 5, list(HEADS).index(skin_name)])
+        names = [lmk.CRANIAL_OF[f] for f in face if f in lmk.CRANIAL_OF]
+        photos = [_real_photo(skin, face, names, c, args.seed, rng) for c in range(args.real_cameras)]
+        for cand, sk in skulls.items():
+            lrs, yaws, reasons = [], [], {}
+            rec = Y.skull_record(sk)
+            for photo, draw in photos:
+                if photo is None:
+                    continue
+                r = compare_pair(rec, photo, model)
+                if not r.assessable:
+                    for m in r.reasons:
+                        reasons[m.split(":")[0]] = reasons.get(m.split(":")[0], 0) + 1
+                    continue
+                x = np.array([[np.nan if r.scores.get(f) is None else r.scores[f] for f in cal.features]])
+                x = np.where(np.isfinite(x), x, np.asarray(cal.mean))
+                lrs.append(float(cal.llr(x)[0]))
+                yaws.append(abs(draw.yaw_deg))
+            out[f"{skin_name}_skin_on_{cand}_skull"] = {
+                "match": cand == skin_name, "cameras": args.real_cameras,
+                "visible_photos": sum(p is not None for p, _ in photos), "assessed": len(lrs),
+                "pairs": len([n for n in names if n in sk.landmarks]),
+                "median_log10_lr": float(np.median(lrs)) if lrs else None,
+                "fraction_lr_above_1": float(np.mean(np.array(lrs) > 0)) if lrs else None,
+                "not_assessable": reasons}
+    out["note"] = ("each skin's landmarks were placed on the CT's skin (tests/data/head-*-landmarks.json); "
+                   "head-bielefeld's skin is a model template, head-vtk's a 3.2 mm-voxel CT (docs/matching.md)")
     return out
 
 
@@ -296,7 +335,9 @@ def setup(args):
         fam.append(f)
         near.append(sorted(d, key=d.get))
         pd.append(d)
-    G.update(family=fam, nearest=near, pd=pd, model=TodayModel(focal=args.fit))
+    model = MapModel() if args.model == "map" else PreviousModel(focal=args.fit)
+    G.update(family=fam, nearest=near, pd=pd, model=model,
+             fused=args.features.split(",") if args.features else FUSED[args.model])
     print(f"population: {len(persons)} skulls from {G['base_names']} in {time.perf_counter() - t0:.0f} s",
           file=sys.stderr, flush=True)
     return P.population_sd_report(persons)
@@ -323,9 +364,12 @@ def main(argv=None) -> int:
     ap.add_argument("--cameras", type=int, default=5)
     ap.add_argument("--real-cameras", type=int, default=50)
     ap.add_argument("--n-boot", type=int, default=200)
+    ap.add_argument("--model", choices=["map", "previous"], default="map",
+                    help="map: the tissue MAP fit digibot fit runs (default, ~6 ms); previous: the fit before it")
     ap.add_argument("--fit", choices=["free", "profile"], default="profile",
-                    help="today's fit as digibot fit runs it (profile, ~0.1 s) or its two-pass core (free, ~0.01 s; "
-                         "its focal length lands on a bound far more often, which makes a comparison not assessable)")
+                    help="with --model previous: as digibot fit ran it (profile, ~0.1 s) or its two-pass core (free, "
+                         "~0.01 s; its focal length lands on a bound far more often: not assessable)")
+    ap.add_argument("--features", default=None, help="comma-separated scores to fuse (default: FUSED of the model)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--write-calibration", action="store_true",
@@ -371,15 +415,22 @@ def main(argv=None) -> int:
         shifted = run_comparisons(args, {"sigma2_all": settings["sigma2_all"]}, shifted_faces, pool=pool)
         a, raw, llr = apply_models(models_all["sigma2_all"], shifted["sigma2_all"], ref)
         result["shift_tissue_sd_x1.3"] = lr_block(a, raw, llr, args.n_boot, args.seed)
-        save_rows(args, {**data, "size_normalised": sized["sigma2_all"], "shift": shifted["sigma2_all"]})
+        heavy = run_comparisons(args, {"sigma2_all": settings["sigma2_all"]}, faces, pool=pool, noise="t3")
+        a, raw, llr = apply_models(models_all["sigma2_all"], heavy["sigma2_all"], ref)
+        result["shift_placement_t3"] = lr_block(a, raw, llr, args.n_boot, args.seed)
+        save_rows(args, {**data, "size_normalised": sized["sigma2_all"], "shift": shifted["sigma2_all"],
+                         "shift_t3": heavy["sigma2_all"]})
     result["real_pairs"] = real_pairs(args, models_all["sigma2_all"], G["model"])
     result["population"] = {"skulls": len(G["persons"]), "per_base": args.per_base, "bases": G["base_names"],
                             "craniometric_sd": sd_report, "how": "matching/population.py module docstring"}
     result["config"] = {"cameras_per_skull": args.cameras, "nearest_mismatches": NEAREST,
-                        "random_mismatches": RANDOM_MISMATCHES, "n_boot": args.n_boot, "fit": args.fit,
+                        "random_mismatches": RANDOM_MISMATCHES, "n_boot": args.n_boot, "model": args.model,
+                        "fused": list(G["fused"]),
+                        "fit": args.fit if args.model == "previous" else "map",
                         "seed": args.seed, "pose_deg": Y.POSE_DEG, "f35_mm": Y.F35_MM, "face_px": Y.FACE_PX,
                         "f35_convention": "on the image width (36 mm)", "runtime_s": round(time.perf_counter() - t0, 1)}
     table(result)
+    print(f"elapsed {time.perf_counter() - t0:.0f} s", flush=True)
     print(json.dumps(result))
     return 0
 
@@ -399,6 +450,10 @@ class _NoPool:
         return False
 
 
+def _model_label(args) -> str:
+    return "tissue MAP" if args.model == "map" else f"previous ({args.fit})"
+
+
 def write_calibration(args, A) -> None:
     """Fit the calibration on every assessable comparison of A (sigma2_all) and write config/match_calibration.json."""
     import subprocess
@@ -412,9 +467,9 @@ def write_calibration(args, A) -> None:
         provenance={"command": "bench/match.py " + " ".join(sys.argv[1:]),
                     "population": (f"{len(G['persons'])} generated persons ({args.per_base} per base skull "
                                    f"{G['base_names']}, matching/population.py), {args.cameras} cameras each, "
-                                   f"sigma 2 px, all visible landmarks, today's fit ({args.fit}); mismatches: "
+                                   f"sigma 2 px, all visible landmarks, the {_model_label(args)} fit; mismatches: "
                                    f"{NEAREST} nearest by Procrustes + {RANDOM_MISMATCHES} random of the family"),
-                    "git_commit": head or None})
+                    "git_commit": head or None, "model": args.model})
     path = REPO / "config" / "match_calibration.json"
     cal.save(path)
     print(f"written {path.relative_to(REPO)}: features {cal.features}, ELUB log10 {cal.elub_log10}, "

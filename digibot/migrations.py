@@ -96,6 +96,12 @@ def _fit_1_to_2(doc: dict) -> dict:
     return doc
 
 
+@migration("FitResult", 2)
+def _fit_2_to_3(doc: dict) -> dict:
+    """Version 3 added `match`, the match scores and likelihood ratio (default None: not computed)."""
+    return doc
+
+
 @migration("ScanManifest", 1)
 def _manifest_1_to_2(doc: dict) -> dict:
     """Version 2 added `instrument.adc_bits` to the embedded instrument description (default 12 bits, the

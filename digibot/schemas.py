@@ -372,6 +372,46 @@ def _known_names(case: "Case") -> None:
                                  f"docs/landmarks.md lists them")
 
 
+# ---------------------------------------------------------------- the two halves of a case (matching)
+
+
+class SkullRecord(Strict):
+    """A skull, as a comparison sees it: its mesh (reference and digest), cranial landmarks in the skull frame
+    (mm), the outward unit bone normal at each (computed from the mesh once, so a comparison needs no mesh) and
+    the mesh's vertex centroid (mm; the facing check's skull centre)."""
+
+    skull_id: str
+    mesh: Optional[str] = Field(None, description="mesh file as recorded (path)")
+    mesh_sha256: Optional[str] = None
+    frame_transform: Optional[list[list[float]]] = Field(None, description="4x4: skull frame = M @ mesh coords")
+    landmarks: dict[str, tuple[float, float, float]] = Field(description="cranial landmark name -> xyz mm")
+    normals: dict[str, tuple[float, float, float]] = Field(description="cranial landmark name -> outward unit normal")
+    centre_mm: Optional[tuple[float, float, float]] = Field(None, description="the mesh's vertex centroid, mm")
+
+    @field_validator("normals")
+    @classmethod
+    def _unit(cls, v):
+        for k, n in v.items():
+            norm = sum(x * x for x in n) ** 0.5
+            if not 0.99 < norm < 1.01:
+                raise ValueError(f"normals['{k}'] has length {norm:.3f}: must be a unit vector")
+        return v
+
+
+class PhotoRecord(Strict):
+    """A photograph, as a comparison sees it: reference and digest, size, what is known of the lens, facial
+    landmarks (px, original image) and their placement SD."""
+
+    photo_id: str
+    photo: Optional[str] = None
+    photo_sha256: Optional[str] = None
+    width_px: int = Field(gt=0)
+    height_px: int = Field(gt=0)
+    focal: Optional[FocalPrior] = Field(default_factory=FocalPrior)
+    landmarks: dict[str, tuple[float, float]] = Field(description="facial landmark name -> (u, v) px")
+    placement_sd_px: float = Field(2.0, gt=0, description="landmark placement SD (px): 2 careful manual, 5 detector")
+
+
 # ---------------------------------------------------------------- fit result
 
 
@@ -388,7 +428,7 @@ class LandmarkResidual(Strict):
         None, description="tissue model: covariance (uu, uv, vv) of the projected skin point, px²")
 
 
-FIT_SCHEMA_VERSION = 2  # 2 added loss, warnings, case_digest, case_inputs, opened_files (1 migrates)
+FIT_SCHEMA_VERSION = 3  # 2 added loss, warnings, case_digest, ...; 3 added match (migrations.py)
 WARNING_CODES = ("facing_away", "focal_at_bound", "not_converged", "pair_outlier", "few_pairs")
 
 
@@ -409,10 +449,26 @@ class OpenedFile(Strict):
     sha256: str = Field(pattern=r"^[0-9a-f]{64}$")
 
 
+class MatchEvidence(Strict):
+    """Is the skull the person in the photograph? The comparison's scores and, where assessable and calibrated,
+    its likelihood ratio (docs/matching.md): decision support, not an identification."""
+
+    assessable: bool = Field(description="false: an evidence-integrity warning (reasons) leaves no LR")
+    reasons: list[str] = Field(default_factory=list, description="why not assessable")
+    scores: dict[str, Optional[float]] = Field(default_factory=dict, description="matching/scores.py, by name")
+    log10_lr: Optional[float] = Field(None, description="log10 p(scores | same) / p(scores | different)")
+    log10_lr_ci95: Optional[tuple[float, float]] = Field(None, description="95 % bootstrap interval of log10_lr")
+    verbal_enfsi: Optional[str] = Field(None, description="ENFSI 2015 verbal category (config/lr_verbal_scale.json)")
+    verbal_meprocs: Optional[str] = Field(None, description="MEPROCS degree of support")
+    calibration_sha256: Optional[str] = Field(None, pattern=r"^[0-9a-f]{64}$")
+    calibration_population: Optional[str] = Field(None, description="what the calibration was fitted on")
+    caveat: str = ""
+
+
 class FitResult(Strict):
     """A fit of a case (fit.json): the camera, the residuals, the uncertainty, the solver's report."""
 
-    schema_version: Literal[2] = FIT_SCHEMA_VERSION
+    schema_version: Literal[3] = FIT_SCHEMA_VERSION
     case_id: str
     solver: str
     camera: PinholeCamera
@@ -439,6 +495,7 @@ class FitResult(Strict):
     model_id: Optional[str] = Field(None, description="tissue model: SHA-256 of its table, directions, priors, version")
     focal_ci95_px: Optional[tuple[float, float]] = Field(None, description="tissue model: 95 % focal interval")
     distance_ci95_mm: Optional[tuple[float, float]] = Field(None, description="tissue model: 95 % distance interval")
+    match: Optional[MatchEvidence] = Field(None, description="match scores and LR (None: not computed)")
 
     @classmethod
     def load(cls, path: str | Path) -> "FitResult":

@@ -119,14 +119,16 @@ def table_pairs(table_pairs_by_facial: Mapping | None, cranial: Sequence[str], f
 
 
 def build_priors(mesh, cranial: Sequence[str], points_mm, table: Mapping, facial: Sequence[str] | None = None,
-                 generic=None, pairs: Mapping | None = None) -> PairPriors:
+                 generic=None, pairs: Mapping | None = None, normals=None) -> PairPriors:
     """PairPriors for the pairs anchored at `cranial` (points_mm (n, 3) on `mesh`).
 
     table: cranial name → TissueDepth (fitting.tissue.load_table, with a case's overrides); a name the
     table lacks gets `generic(name)` (default fitting.tissue.generic_depth). pairs: facial name →
     fitting.tissue.Pair, the table's direction models (default fitting.tissue.load_pairs(); pass the same
     option / exclude_head as the table). facial defaults to each cranial's FACIAL_OF counterpart. An offset
-    model's depth is |vector| along it (the table checks depth_mm equals it), with the entry's SD."""
+    model's depth is |vector| along it (the table checks depth_mm equals it), with the entry's SD.
+    normals: (n, 3) outward bone normals at points_mm computed beforehand (a skull record carries them, so a
+    comparison needs no mesh: mesh may then be None); default fitting.tissue.bone_normals on `mesh`."""
     from fitting import landmarks as lmk
     from fitting import tissue
 
@@ -139,7 +141,10 @@ def build_priors(mesh, cranial: Sequence[str], points_mm, table: Mapping, facial
         entries.append(e if e is not None else (generic or (lambda n: tissue.generic_depth(n, table)))(c))
     models = [direction_of(c, e, p) for c, e, p in zip(cranial, entries, tp)]
     need = [i for i, m in enumerate(models) if m.model in ("normal", "sagittal")]
-    normals = tissue.bone_normals(mesh, X[need]) if need else np.zeros((0, 3))
+    if normals is not None:
+        normals = np.asarray(normals, float).reshape(len(X), 3)[need]
+    else:
+        normals = tissue.bone_normals(mesh, X[need]) if need else np.zeros((0, 3))
     U, mu, sd, ang = np.zeros((len(X), 3)), np.zeros(len(X)), np.zeros(len(X)), np.zeros(len(X))
     for k, i in enumerate(need):
         U[i] = normals[k]

@@ -112,6 +112,7 @@ class Provenance(BaseModel):
     data_sha256: str = Field(description="SHA-256 of the training scores and labels (float64 bytes, then labels)")
     package_version: str
     git_commit: Optional[str] = None
+    model: Optional[str] = Field(None, description="the model the scores came from (compare.MODELS)")
 
 
 class CalibrationModel(BaseModel):

@@ -37,8 +37,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="case files whose photographs (size, lens, facial landmarks) are candidates")
     ap.add_argument("--calibration", default=None,
                     help="calibration JSON (default: config/match_calibration.json when present)")
+    ap.add_argument("--model", choices=["map", "previous"], default="map",
+                    help="map: the tissue MAP fit digibot fit runs (default, with the skull case's tissue overrides); "
+                         "previous: the fit before it")
     ap.add_argument("--fit", dest="fit_mode", choices=["profile", "free"], default="profile",
-                    help="today's fit as digibot fit runs it")
+                    help="with --model previous: its focal profile (as digibot fit ran it) or two free passes")
     ap.add_argument("--out", default=None, help="write every comparison (JSON list) here")
     a = ap.parse_args(argv)
 
@@ -46,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     from digibot.atomic import write_atomic
     from digibot.paths import case_dir
     from matching.calibration import DEFAULT_PATH, CalibrationModel
-    from matching.compare import TodayModel, compare_pair
+    from matching.compare import MapModel, PreviousModel, compare_pair
     from matching.records import photo_record_from_case, skull_record_from_case
 
     try:
@@ -65,10 +68,13 @@ def main(argv: list[str] | None = None) -> int:
             read += [p, *outputs.case_files(pc, p)]
         # before any work: the results file must not be one of the cases or a file they reference
         outputs.refuse_inputs({"--out": a.out}, read + [cal_path])
+        if a.model == "map":  # the skull case's tissue overrides, as digibot fit applies them
+            model = MapModel(overrides=list(sc.tissue), calibration=cal)
+        else:
+            model = PreviousModel(calibration=cal, focal=a.fit_mode)
     except (ValueError, KeyError, FileNotFoundError) as e:
         print(f"digibot compare: {e}", file=sys.stderr)
         return 2
-    model = TodayModel(calibration=cal, focal=a.fit_mode)
     results = [compare_pair(skull, ph, model) for ph in photos]
 
     def key(r):

@@ -1,9 +1,14 @@
 """One (skull, photograph) comparison: fit, scores, integrity checks, calibrated LR and its verbal scale.
 
 `compare_pair(skull, photo, model)` is the one function `digibot compare` and screening call. `model`
-carries the fit, the tissue prior and the calibration; `TodayModel` runs today's fit (fitting.fit_case's
-solve_with_focal_prior: table depths along the bone normal, tissue-weighted, Huber, the weak focal prior),
-so the soft-tissue issue's MAP fit can replace it by another object with the same `prior`/`fit` methods.
+carries the fit, the tissue prior and the calibration:
+- `MapModel` (the default): the tissue MAP fit `digibot fit` runs by default, through the fit's own functions
+  (fitting.tissue_pairs.build_priors with the case's tissue overrides and the table's direction models,
+  fitting.tissue_fit.fit_tissue, fitting.tissue_case.to_fit); its `model_id` is the one `digibot fit` records.
+- `PreviousModel`: the fit before the MAP model (table depths along the bone normal, tissue-weighted, Huber,
+  the weak focal prior: fitting.focal_profile), kept so bench/match.py can compare the two.
+Both give `priors(skull, cranial, facial)` (fitting.tissue_fit.PairPriors) and `fit(pri, uv, photo)`
+(a fitting.solve.Fit and, for the MAP model, its TissueFit).
 """
 from __future__ import annotations
 
@@ -21,17 +26,88 @@ from matching.calibration import CalibrationModel, canonical_sha256
 from matching.records import PhotoRecord, SkullRecord
 
 MIN_PAIRS = 4
+# The warnings that make a comparison not assessable: the camera itself is in doubt. A pair_outlier or
+# few_pairs warning is evidence about the pair, and the scores already weigh it.
+INTEGRITY_CODES = ("facing_away", "not_converged", "focal_at_bound")
+
+
+def check_calibration(cal: Optional[CalibrationModel], model_name: str) -> None:
+    """A calibration fitted on another model's scores would turn them into a meaningless LR: ValueError."""
+    made_for = getattr(getattr(cal, "provenance", None), "model", None)
+    if made_for is not None and made_for != model_name:
+        raise ValueError(f"calibration: fitted on the '{made_for}' model's scores, not on '{model_name}''s "
+                         f"(regenerate: bench/match.py --calibration-only --model {model_name})")
 
 
 @dataclass
-class TodayModel:
-    """Today's fit and tissue prior. table: cranial name -> TissueDepth (None: config/tissue_depths.json)."""
+class MapModel:
+    """The tissue MAP fit of `digibot fit` (module docstring). overrides: the case's tissue overrides
+    (Case.tissue, TissueDepth list); robust: 'huber' (the default) or None."""
+
+    overrides: list = field(default_factory=list)
+    robust: Optional[str] = "huber"
+    calibration: Optional[CalibrationModel] = None
+    name: str = "map"
+
+    def __post_init__(self):
+        """Load the depth table, apply the overrides, load the direction models."""
+        from fitting import tissue
+        from fitting.tissue_case import model_for
+
+        self._base = tissue.load_table()
+        self._table = tissue.with_overrides(self._base, self.overrides or [])
+        self._pairs = tissue.load_pairs()
+        self.tissue_model = model_for(self.robust)
+        check_calibration(self.calibration, self.name)
+
+    def table_for(self, cranial) -> dict:
+        """The table the fit uses for these pairs: overrides applied, the generic prior where none has a depth."""
+        from fitting import tissue
+
+        missing = [c for c in cranial if c not in self._table]
+        return {**self._table, **{c: tissue.generic_depth(c, self._base) for c in missing}}
+
+    def model_id(self, cranial) -> str:
+        """fitting.tissue_pairs.model_id of the fit on these pairs: the id `digibot fit` records."""
+        from fitting.tissue_pairs import model_id
+
+        return model_id(self.table_for(cranial), self.tissue_model, pairs=self._pairs)
+
+    def priors(self, skull: SkullRecord, cranial, facial):
+        """PairPriors of the pairs, the skull record's bone normals standing in for the mesh's."""
+        from fitting.tissue_pairs import build_priors
+
+        X = np.array([skull.landmarks[c] for c in cranial], float)
+        N = np.array([skull.normals[c] for c in cranial], float)
+        return build_priors(None, list(cranial), X, self.table_for(cranial), list(facial), pairs=self._pairs,
+                            normals=N)
+
+    def fit(self, pri, uv, photo: PhotoRecord):
+        """(fitting.solve.Fit, TissueFit) of the photograph's landmarks uv (n, 2) px under the priors."""
+        from fitting.solve import focal_range_px
+        from fitting.tissue_case import to_fit
+        from fitting.tissue_check import focal_at_bound
+        from fitting.tissue_fit import fit_tissue
+        from fitting.validate import check_inputs
+
+        size = (photo.width_px, photo.height_px)
+        check_inputs(pri.anchor_mm, uv, size, list(pri.names))
+        fr = focal_range_px(photo.focal, photo.width_px)
+        tf = fit_tissue(pri, uv, size, fr, self.tissue_model, sd_px=np.full(len(uv), photo.placement_sd_px))
+        return to_fit(tf, uv, fr, focal_at_bound(tf, fr, self.tissue_model)), tf
+
+
+@dataclass
+class PreviousModel:
+    """The fit before the MAP model: table depths (mm) along the bone normal, tissue-weighted, Huber.
+    table: cranial name -> TissueDepth (None: config/tissue_depths.json); focal: 'profile' (as `digibot fit`
+    ran it: the weak focal prior, ~40 solves) or 'free' (two passes, ~10x faster)."""
 
     table: Optional[dict] = None
     robust: Optional[str] = "huber"
     calibration: Optional[CalibrationModel] = None
-    focal: str = "profile"  # 'profile': as digibot fit (weak focal prior, ~40 solves); 'free': two passes
-    _generic: dict = field(default_factory=dict, repr=False)
+    focal: str = "profile"
+    name: str = "previous"
 
     def __post_init__(self):
         """Load the default depth table when none is given."""
@@ -39,29 +115,34 @@ class TodayModel:
 
         if self.table is None:
             self.table = tissue.load_table()
+        check_calibration(self.calibration, self.name)
 
-    def prior(self, names) -> tuple[np.ndarray, np.ndarray]:
-        """Depth mean and SD (mm) per cranial name: the table's, or its generic prior."""
+    def model_id(self, cranial) -> str:
+        """'previous-' and the fit's focal mode: this model has no hashed settings of its own."""
+        return f"previous-{self.focal}"
+
+    def priors(self, skull: SkullRecord, cranial, facial):
+        """PairPriors: the table's depth (or its generic prior) along the bone normal, 15 deg direction SD."""
         from fitting import tissue
+        from fitting.tissue_fit import PairPriors
 
-        mu, sd = [], []
-        for n in names:
-            t = self.table.get(n)
-            if t is None:
-                t = self._generic.setdefault(n, tissue.generic_depth(n, self.table))
-            mu.append(t.depth_mm)
-            sd.append(t.sd_mm)
-        return np.array(mu), np.array(sd)
+        ent = [self.table.get(c) or tissue.generic_depth(c, self.table) for c in cranial]
+        return PairPriors(np.array([skull.landmarks[c] for c in cranial], float),
+                          np.array([skull.normals[c] for c in cranial], float),
+                          [e.depth_mm for e in ent], [e.sd_mm for e in ent],
+                          np.full(len(ent), S.DIRECTION_SD_DEG), list(facial))
 
-    def fit(self, B, normals, names, uv, size, focal):
-        """The fitted camera (fitting.solve.Fit) of bone landmarks B (n, 3) moved out along normals (n, 3)."""
-        from fitting.fit_case import solve_with_focal_prior, solve_with_tissue
+    def fit(self, pri, uv, photo: PhotoRecord):
+        """(fitting.solve.Fit, None) of the prior's mean skin points to uv (n, 2) px."""
+        from fitting.focal_profile import solve_with_focal_prior, solve_with_tissue
 
-        mu, sd = self.prior(names)
-        X = B + mu[:, None] * normals
+        X, size, names = pri.mean_skin(), (photo.width_px, photo.height_px), list(pri.names)
         if self.focal == "free":
-            return solve_with_tissue(X, uv, size, sd, focal, self.robust, list(names))
-        return solve_with_focal_prior(X, uv, size, sd, focal, self.robust, list(names))
+            return solve_with_tissue(X, uv, size, pri.sd_mm, photo.focal, self.robust, names), None
+        return solve_with_focal_prior(X, uv, size, pri.sd_mm, photo.focal, self.robust, names), None
+
+
+MODELS = {"map": MapModel, "previous": PreviousModel}
 
 
 class ComparisonResult(BaseModel):
@@ -74,6 +155,7 @@ class ComparisonResult(BaseModel):
     scores: dict[str, Optional[float]]
     assessable: bool
     reasons: list[str]
+    model_id: Optional[str] = None
     rms_px: Optional[float] = None
     log10_lr: Optional[float] = None
     log10_lr_ci95: Optional[tuple[float, float]] = None
@@ -92,62 +174,64 @@ def pairs_of(skull: SkullRecord, photo: PhotoRecord) -> list[tuple[str, str]]:
     return out
 
 
-def integrity(fit, B) -> list[str]:
-    """Evidence-integrity warnings of a fit: each makes the comparison not assessable."""
-    out = []
-    if not fit.converged:
-        out.append("the fit did not converge")
-    if fit.focal_at_bound:
-        out.append("the focal length is on a bound of its range")
-    C = -fit.R.T @ fit.t
-    if (C - B.mean(axis=0))[0] <= 0:  # skull frame +x is the face: the camera must be in front
-        out.append("the fitted camera faces the back of the head")
+def integrity(fit, X, facial, skull: SkullRecord) -> list[str]:
+    """Evidence-integrity warnings of a fit (fitting.plausibility's, INTEGRITY_CODES): each makes the
+    comparison not assessable. X (n, 3) mm: the fitted skin points; the skull's centre is its mesh's vertex
+    centroid where the record has it, else its landmarks' centroid."""
+    from fitting import plausibility
+
+    centre = skull.centre_mm if skull.centre_mm is not None else np.mean(list(skull.landmarks.values()), axis=0)
+    ws = plausibility.warnings(fit, np.asarray(X, float), list(facial), np.zeros(len(X)),
+                               np.asarray(centre, float).reshape(1, 3))
+    return [w.message for w in ws if w.code in INTEGRITY_CODES]
+
+
+def _done(out: ComparisonResult, t0: float) -> ComparisonResult:
+    out.time_ms = (time.perf_counter() - t0) * 1e3
     return out
 
 
 def compare_pair(skull: SkullRecord, photo: PhotoRecord, model=None) -> ComparisonResult:
-    """Score one skull against one photograph (records in matching/records.py) with `model` (TodayModel()
-    by default); with a calibration on the model, also the log10 LR, its 95 % interval and verbal category."""
+    """Score one skull against one photograph (records in digibot/schemas.py) with `model` (MapModel() by
+    default); with a calibration on the model, also the log10 LR, its 95 % interval and verbal category."""
     t0 = time.perf_counter()
-    model = model or TodayModel()
+    model = model or MapModel()
     pairs = pairs_of(skull, photo)
     names = [c for c, _ in pairs]
     facial = [f for _, f in pairs]
-    base = dict(skull_id=skull.skull_id, photo_id=photo.photo_id, pairs=names)
+    base = dict(skull_id=skull.skull_id, photo_id=photo.photo_id, pairs=names, time_ms=0.0)
     if len(pairs) < MIN_PAIRS:
-        return ComparisonResult(**base, scores={}, assessable=False,
-                                reasons=[f"{len(pairs)} landmark pairs: at least {MIN_PAIRS} are needed"],
-                                time_ms=(time.perf_counter() - t0) * 1e3)
-    B = np.array([skull.landmarks[c] for c in names], float)
-    N = np.array([skull.normals[c] for c in names], float)
+        return _done(ComparisonResult(**base, scores={}, assessable=False,
+                                      reasons=[f"{len(pairs)} landmark pairs: at least {MIN_PAIRS} are needed"]), t0)
+    base["model_id"] = model.model_id(names)
     uv = np.array([photo.landmarks[f] for f in facial], float)
     try:
-        fit = model.fit(B, N, names, uv, (photo.width_px, photo.height_px), photo.focal)
+        pri = model.priors(skull, names, facial)
+        fit, tf = model.fit(pri, uv, photo)
     except ValueError as e:  # the fit's input check (e.g. nearly coplanar landmarks): no camera, no evidence
-        return ComparisonResult(**base, scores={}, assessable=False, reasons=[f"no fit: {e}"],
-                                time_ms=(time.perf_counter() - t0) * 1e3)
+        return _done(ComparisonResult(**base, scores={}, assessable=False, reasons=[f"no fit: {e}"]), t0)
     if not np.all(np.isfinite(fit.projected_px)):
-        return ComparisonResult(**base, scores={}, assessable=False, reasons=["the fit gave no usable camera"],
-                                time_ms=(time.perf_counter() - t0) * 1e3)
-    mu, sd = model.prior(names)
-    cam = (fit.R, fit.t, fit.focal_px, fit.cx_px, fit.cy_px)
-    scores = {
-        "residual": S.residual_score(fit.residuals_px, uv, facial),
-        "tissue": S.tissue_score(B, N, mu, sd, uv, *cam, photo.placement_sd_px),
-        "nasal_ratio": S.nasal_ratio_score(facial, uv, fit.projected_px),
-    }
-    reasons = integrity(fit, B)
+        return _done(ComparisonResult(**base, scores={}, assessable=False,
+                                      reasons=["the fit gave no usable camera"]), t0)
+    scores = S.all_scores(fit, tf, pri, uv, facial, photo.placement_sd_px, fit.focal_bounds_px,
+                          getattr(model, "tissue_model", None))
+    X = tf.skin_mm if tf is not None else pri.mean_skin()
+    reasons = integrity(fit, X, facial, skull)
     out = ComparisonResult(**base, scores={k: (None if not math.isfinite(v) else v) for k, v in scores.items()},
-                           assessable=not reasons, reasons=reasons, rms_px=fit.rms_px, time_ms=0.0)
+                           assessable=not reasons, reasons=reasons, rms_px=fit.rms_px)
     cal = getattr(model, "calibration", None)
     if cal is not None and out.assessable:
-        x = np.array([[scores[k] if math.isfinite(scores.get(k, math.nan)) else m
-                       for k, m in zip(cal.features, cal.mean)]])  # a missing score counts as the training mean
-        from matching.verbal import category
+        apply_calibration(out, scores, cal)
+    return _done(out, t0)
 
-        out.log10_lr = float(cal.llr(x)[0])
-        out.log10_lr_ci95 = tuple(float(v) for v in cal.interval(x)[0]) if cal.bootstrap else None
-        out.verbal = category(out.log10_lr)
-        out.calibration_sha256 = canonical_sha256(cal)
-    out.time_ms = (time.perf_counter() - t0) * 1e3
-    return out
+
+def apply_calibration(out: ComparisonResult, scores: dict, cal: CalibrationModel) -> None:
+    """Set out's log10 LR, its 95 % interval, verbal category and the calibration's digest."""
+    from matching.verbal import category
+
+    x = np.array([[scores[k] if math.isfinite(scores.get(k, math.nan)) else m
+                   for k, m in zip(cal.features, cal.mean)]])  # a missing score counts as the training mean
+    out.log10_lr = float(cal.llr(x)[0])
+    out.log10_lr_ci95 = tuple(float(v) for v in cal.interval(x)[0]) if cal.bootstrap else None
+    out.verbal = category(out.log10_lr)
+    out.calibration_sha256 = canonical_sha256(cal)

@@ -15,6 +15,19 @@
   the fitted camera. No published spread of this ratio was read, so its spread is learnt by the
   calibration from the training population; with both alaria in the fit it partly repeats `residual`.
 
+- `map_prior` (MAP model only): −(z² + Σ_i e_i² + |a_i|²)/n at the MAP, z the person's thickness factor and
+  e_i, a_i each pair's depth and direction deviations in prior SDs (fitting/tissue_fit.py): how far from the
+  population's tissue the fit had to go to reach the face. A wrong skull needs tissue no one has.
+- `map_image` (MAP model only): −(Huber image term)/n at the MAP, in placement SDs: what remains unexplained
+  after the tissue has moved as far as its prior lets it.
+- `map_prior_ratio` (MAP model only): −ln(Q / E[Q]), Q = z² + Σ e_i² + |a_i|² at the MAP and E[Q] = Σ_k (1 − Σ_kk)
+  over the tissue unknowns k, Σ their Laplace posterior variance (prior variance 1): in a linear-Gaussian model
+  the MAP estimate's covariance is prior − posterior, so under the same-person hypothesis Q / E[Q] ≈ 1 whatever
+  the number of pairs, their geometry and the camera. This puts skulls with 9 and 25 landmarks on one scale,
+  which the calibration, trained on other skulls, needs.
+- `map_cost_ratio` (MAP model only): −ln(cost / (2n − 6)), the whole −2 log posterior at the MAP over its
+  expectation under the same-person hypothesis (2n image residuals + 3n + 2 prior terms − (3n + 8) unknowns).
+
 Left out, with the reason: outline agreement (the photo record has no face outline yet: the soft-tissue
 issue's generator and detector provide it); eye fissure against the orbit (needs dacryon, which no skull
 at hand has annotated); mouth against the dental arch (needs cheilion and the canine points: not annotated);
@@ -27,7 +40,7 @@ import math
 import numpy as np
 
 DIRECTION_SD_DEG = 15.0
-SCORES = ("residual", "tissue", "nasal_ratio")
+SCORES = ("residual", "tissue", "nasal_ratio", "map_prior", "map_image", "map_prior_ratio", "map_cost_ratio")
 
 
 def _rays(uv, R, t, f, cx, cy) -> tuple[np.ndarray, np.ndarray]:
@@ -65,12 +78,15 @@ def residual_score(residuals_px, uv, names) -> float:
     return -math.log(max(rms, 1e-6) / max(scale, 1e-6))
 
 
-def tissue_score(B, normals, mu_mm, sd_mm, uv, R, t, f, cx, cy, placement_sd_px: float) -> float:
-    """Tissue plausibility (module docstring): −mean of the pairs' ½ z_depth² + ½ z_lateral²."""
+def tissue_score(B, normals, mu_mm, sd_mm, uv, R, t, f, cx, cy, placement_sd_px: float,
+                 angle_sd_deg=DIRECTION_SD_DEG) -> float:
+    """Tissue plausibility (module docstring): −mean of the pairs' ½ z_depth² + ½ z_lateral². B, normals (n, 3)
+    bone landmarks and each pair's direction; mu_mm, sd_mm (n,) the depth prior; angle_sd_deg scalar or (n,)."""
     s, m = implied_depths(B, normals, uv, R, t, f, cx, cy)
     mu, sd = np.asarray(mu_mm, float), np.asarray(sd_mm, float)
     Z = (np.asarray(B, float) + mu[:, None] * np.asarray(normals, float)) @ R.T[:, 2] + t[2]
-    lat = np.sqrt((mu * math.tan(math.radians(DIRECTION_SD_DEG))) ** 2 + (placement_sd_px * np.abs(Z) / f) ** 2)
+    tan = np.tan(np.radians(np.asarray(angle_sd_deg, float)))
+    lat = np.sqrt((mu * tan) ** 2 + (placement_sd_px * np.abs(Z) / f) ** 2)
     return -float(np.mean(0.5 * ((s - mu) / sd) ** 2 + 0.5 * (m / lat) ** 2))
 
 
@@ -83,3 +99,47 @@ def nasal_ratio_score(names, uv, predicted_px) -> float:
     obs = np.linalg.norm(np.asarray(uv[i]) - np.asarray(uv[j]))
     pred = np.linalg.norm(np.asarray(predicted_px[i]) - np.asarray(predicted_px[j]))
     return -math.log(max(obs, 1e-6) / max(pred, 1e-6)) ** 2
+
+
+def map_ratios(tf, n: int) -> tuple[float, float]:
+    """(map_prior_ratio, map_cost_ratio) of a TissueFit with n pairs (module docstring); NaN without its
+    θ or covariance."""
+    th, C = getattr(tf, "theta_full", None), getattr(tf, "covariance", None)
+    if th is None or C is None:
+        return float("nan"), float("nan")
+    q = float(th[7] ** 2 + th[8:] @ th[8:])
+    expected = float(np.sum(np.clip(1.0 - np.diag(C)[7:], 1e-6, None)))
+    return -math.log(max(q, 1e-9) / expected), -math.log(max(float(tf.cost), 1e-9) / max(2 * n - 6, 1))
+
+
+def map_scores(tf, n: int, focal_range_px=None, model=None) -> tuple[float, float]:
+    """(map_prior, map_image) of a TissueFit with n pairs (module docstring); NaN without its θ."""
+    th = getattr(tf, "theta_full", None)
+    if th is None:
+        return float("nan"), float("nan")
+    prior = float(th[7] ** 2 + th[8:] @ th[8:])
+    focal = 0.0
+    if focal_range_px is not None and model is not None:
+        from fitting.tissue_fit import focal_prior_log
+
+        phi0, s_phi = focal_prior_log(focal_range_px, model)
+        focal = ((math.log(tf.focal_px) - phi0) / s_phi) ** 2
+    return -prior / n, -max(float(tf.cost) - prior - focal, 0.0) / n
+
+
+def all_scores(fit, tf, pri, uv, facial, placement_sd_px: float, focal_range_px=None, model=None) -> dict:
+    """Every score of SCORES for one fit (fitting.solve.Fit; tf its TissueFit or None) under the pairs'
+    priors pri (fitting.tissue_fit.PairPriors), observations uv (n, 2) px named facial."""
+    cam = (fit.R, fit.t, fit.focal_px, fit.cx_px, fit.cy_px)
+    mp, mi = map_scores(tf, len(uv), focal_range_px, model) if tf is not None else (math.nan, math.nan)
+    pr, cr = map_ratios(tf, len(uv)) if tf is not None else (math.nan, math.nan)
+    return {
+        "residual": residual_score(fit.residuals_px, uv, facial),
+        "tissue": tissue_score(pri.anchor_mm, pri.direction, pri.depth_mm, pri.sd_mm, uv, *cam, placement_sd_px,
+                               pri.angle_sd_deg),
+        "nasal_ratio": nasal_ratio_score(facial, uv, fit.projected_px),
+        "map_prior": mp,
+        "map_image": mi,
+        "map_prior_ratio": pr,
+        "map_cost_ratio": cr,
+    }

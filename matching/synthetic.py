@@ -25,7 +25,8 @@ def skull_record(s: Skull, scale: float = 1.0, about: np.ndarray | None = None) 
     size-normalised mismatch: a different skull brought to the true skull's centroid size)."""
     P = {k: np.asarray(v, float) for k, v in s.landmarks.items()}
     c = np.mean(list(P.values()), axis=0) if about is None else about
-    return SkullRecord(skull_id=s.name, landmarks={k: tuple(c + scale * (v - c)) for k, v in P.items()},
+    return SkullRecord(skull_id=s.name, centre_mm=tuple(c + scale * (s.vertices.mean(axis=0) - c)),
+                       landmarks={k: tuple(c + scale * (v - c)) for k, v in P.items()},
                        normals={k: tuple(np.asarray(n, float)) for k, n in s.normals.items()})
 
 
@@ -42,11 +43,24 @@ def draw_camera(rng: np.random.Generator) -> CameraDraw:
                       rng.uniform(*FACE_PX), rng.uniform(-1, 1), rng.uniform(-1, 1))
 
 
+def placement_noise(rng: np.random.Generator, n: int, sigma_px: float, model: str = "gauss") -> np.ndarray:
+    """(n, 2) px placement errors of SD sigma_px: 'gauss' independent N(0, σ²); 't3' Student t with 3 degrees
+    of freedom scaled to the same SD (heavy tails: the occasional landmark placed far off); 'biased' half the
+    variance a shared shift of the whole set (one examiner's habit) and half independent."""
+    if model == "gauss":
+        return rng.normal(0, sigma_px, (n, 2))
+    if model == "t3":
+        return rng.standard_t(3, (n, 2)) * sigma_px / np.sqrt(3.0)
+    if model == "biased":
+        return (rng.normal(0, 1, (1, 2)) + rng.normal(0, 1, (n, 2))) * sigma_px / np.sqrt(2.0)
+    raise ValueError(f"placement noise model '{model}': choose gauss, t3 or biased")
+
+
 def photograph(face: dict, skull: Skull, draw: CameraDraw, cranial_set, sigma_px: float,
-               rng: np.random.Generator, photo_id: str):
+               rng: np.random.Generator, photo_id: str, noise: str = "gauss"):
     """PhotoRecord of `face` (facial name -> (3,)) through the drawn camera: the facial counterparts of
-    `cranial_set` (None: all) that are visible, with N(0, σ²) px noise; also the true camera. None when
-    fewer than 4 landmarks are visible."""
+    `cranial_set` (None: all) that are visible, with placement noise of SD σ px (`placement_noise`'s model);
+    also the true camera. None when fewer than 4 landmarks are visible."""
     names = [n for n in (cranial_set or skull.landmarks) if n in lmk.FACIAL_OF and lmk.FACIAL_OF[n] in face]
     width = np.linalg.norm(face["soft_zygion_l"] - face["soft_zygion_r"])
     centre = np.mean([face[lmk.FACIAL_OF[n]] for n in names], axis=0)
@@ -54,7 +68,7 @@ def photograph(face: dict, skull: Skull, draw: CameraDraw, cranial_set, sigma_px
     C = -cam.R.T @ cam.t
     X = np.array([face[lmk.FACIAL_OF[n]] for n in names])
     N = np.array([skull.normals[n] for n in names])
-    uv = cam.project(X) + rng.normal(0, sigma_px, (len(names), 2))
+    uv = cam.project(X) + placement_noise(rng, len(names), sigma_px, noise)
     seen = (np.einsum("ij,ij->i", N, C - X) > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < cam.width_px) \
         & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height_px)
     if seen.sum() < 4:

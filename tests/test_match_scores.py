@@ -72,7 +72,7 @@ def test_compare_pair_separates_own_skull_by_tissue_plausibility(persons):
     from matching import population as P
     from matching import synthetic as Y
 
-    model = C.TodayModel()  # the focal profile, as digibot fit (a free focal length lands on a bound too often)
+    model = C.MapModel()  # the default: the tissue MAP fit digibot fit runs
     own, other = [], []
     for k in range(4):
         rng = np.random.default_rng([11, k])
@@ -97,7 +97,7 @@ def test_compare_pair_with_calibration_gives_bounded_lr_and_verbal(persons):
     X = np.column_stack([rng.normal(size=200), rng.normal(size=200)])
     y = (X[:, 1] + rng.normal(size=200) > 0).astype(int)
     cal = Cal.fit_calibration(X, y, np.arange(200) // 10, ["residual", "tissue"], n_boot=20)
-    model = C.TodayModel(focal="free", calibration=cal)
+    model = C.MapModel(calibration=cal)
     face = P.grow_face(persons[0], rng)
     photo, _ = Y.photograph(face, persons[0], Y.draw_camera(rng), None, 2.0, rng, "p")
     r = C.compare_pair(Y.skull_record(persons[0]), photo, model)
@@ -113,5 +113,5 @@ def test_too_few_pairs_is_not_assessable(persons):
 
     photo = PhotoRecord(photo_id="x", width_px=100, height_px=100,
                         landmarks={"soft_nasion": (50.0, 40.0), "subnasale": (50.0, 60.0)})
-    r = C.compare_pair(Y.skull_record(persons[0]), photo, C.TodayModel())
+    r = C.compare_pair(Y.skull_record(persons[0]), photo, C.MapModel())
     assert not r.assessable and "at least 4" in r.reasons[0] and r.log10_lr is None
