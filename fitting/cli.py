@@ -50,13 +50,25 @@ def _once(case: str, e: Exception) -> str:
     return msg if named else f"{case}: {msg}"
 
 
+def _match(case, res, base_dir, mesh):
+    """The match scores and LR (matching/evidence.py); a comparison that cannot run is recorded as not
+    assessable with its reason, and the fit is still written."""
+    from digibot.schemas import MatchEvidence
+    from matching.evidence import match_evidence
+
+    try:
+        return match_evidence(case, res, base_dir, mesh=mesh)
+    except ValueError as e:
+        return MatchEvidence(assessable=False, reasons=[f"no comparison: {e}"])
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run `digibot fit`; returns the exit status (module docstring)."""
     a = _parser().parse_args(argv)
 
     from digibot.paths import case_dir
     from digibot.schemas import Case
-    from fitting.fit_case import FitFailed, fit_case
+    from fitting.fit_case import FitFailed, fit_case, load_mesh
 
     from digibot import outputs
     from digibot.evidence import check_photo
@@ -65,8 +77,10 @@ def main(argv: list[str] | None = None) -> int:
         case = Case.load(a.case)
         outputs.refuse_inputs({"--out": a.out}, [a.case, *outputs.case_files(case, a.case)])
         check_photo(case.photo, case_dir(a.case))
+        mesh = load_mesh(case, case_dir(a.case))
         res = fit_case(case, solver=a.solver, use_tissue=not a.no_tissue, robust=a.robust,
-                       base_dir=case_dir(a.case), seed=a.seed)
+                       base_dir=case_dir(a.case), seed=a.seed, mesh=mesh)
+        res.match = _match(case, res, case_dir(a.case), mesh)
     except FitFailed as e:
         print(f"digibot fit: {_once(a.case, e)}", file=sys.stderr)
         return 1
@@ -79,6 +93,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"digibot fit: {e}", file=sys.stderr)
         return 2
     print(_summary(res, a.out))
+    m = res.match
+    if m is not None and m.log10_lr is not None:
+        lo, hi = m.log10_lr_ci95 or (m.log10_lr, m.log10_lr)
+        print(f"match: log10 LR {m.log10_lr:+.2f} [{lo:+.2f}, {hi:+.2f}]: {m.verbal_enfsi} (decision support, "
+              f"not an identification)")
+    elif m is not None and not m.assessable:
+        print(f"match: not assessable: {'; '.join(m.reasons)}")
     for w in res.warnings:
         print(f"digibot fit: warning [{w.code}]: {w.message}", file=sys.stderr)
     if not res.converged:

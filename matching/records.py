@@ -10,15 +10,15 @@ from digibot.schemas import PhotoRecord, SkullRecord
 __all__ = ["PhotoRecord", "SkullRecord", "photo_record_from_case", "skull_record_from_case"]
 
 
-def skull_record_from_case(case, base_dir) -> SkullRecord:
-    """The skull half of a Case (digibot.schemas.Case): its mesh checked against its digest, the bone normal
-    at each landmark computed on it."""
+def skull_record_from_case(case, base_dir, mesh=None) -> SkullRecord:
+    """The skull half of a Case (digibot.schemas.Case): its mesh checked against its digest (or `mesh`, already
+    loaded and checked), the bone normal at each landmark computed on it."""
     import numpy as np
 
     from fitting.fit_case import load_mesh
     from fitting.tissue import bone_normals
 
-    mesh = load_mesh(case, base_dir)
+    mesh = load_mesh(case, base_dir) if mesh is None else mesh
     pts = np.array([lm.xyz_mm for lm in case.skull_landmarks], float)
     n = bone_normals(mesh, pts)
     return SkullRecord(skull_id=case.case_id, mesh=case.skull.path, mesh_sha256=case.skull.sha256,

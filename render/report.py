@@ -274,6 +274,8 @@ def build_html(inp: ReportInputs) -> str:
                                         ["rotation error", _fmt(t.get("rotation_error_deg"), 2, "°")],
                                         ["focal length error", _fmt(t.get("focal_error_pct"), 1, " %")]]))
 
+    parts.append(match_section(fit.match))
+
     # ---- figures
     parts.append("<h2>Superimposition</h2>")
     for fig in inp.figures:
@@ -292,6 +294,37 @@ def build_html(inp: ReportInputs) -> str:
         parts.append(_table(["step", "s"], [[k, f"{v:.2f}"] for k, v in inp.timings_s.items()]))
     parts.append("</body></html>")
     return "\n".join(parts)
+
+
+def match_section(m) -> str:
+    """The "Is this the person?" section of FitResult.match (digibot.schemas.MatchEvidence, or None): the
+    likelihood ratio with its 95 % interval and verbal category, or "not assessable" with the reasons; the
+    scores; always the plain-language caveat (docs/matching.md)."""
+    out = ["<h2 id='match'>Is this the person? Likelihood ratio</h2>"]
+    if m is None:
+        out.append("<p>Not computed: this fit file records no match evidence (written before schema version 3, "
+                   "or by a tool that does not compare).</p>")
+        return "\n".join(out)
+    if not m.assessable:
+        items = "".join(f"<li>{_e(r)}</li>" for r in m.reasons)
+        out.append(f"<div class='warn' id='match-verdict'><b>Not assessable</b>: no likelihood ratio is given, "
+                   f"because<ul>{items}</ul></div>")
+    elif m.log10_lr is None:
+        out.append("<p id='match-verdict'>No calibration was available: the scores below are not a likelihood "
+                   "ratio and must not be read as one.</p>")
+    else:
+        lo, hi = m.log10_lr_ci95 or (m.log10_lr, m.log10_lr)
+        out.append(f"<p id='match-verdict'><b>log10 LR {m.log10_lr:+.2f}</b> (LR {10 ** m.log10_lr:.3g}; 95 % "
+                   f"interval {lo:+.2f} to {hi:+.2f}): <b>{_e(m.verbal_enfsi)}</b> — MEPROCS: "
+                   f"{_e(m.verbal_meprocs)}. The LR says how much more probable these scores are if the skull is "
+                   f"the person's than if it is someone else's (config/lr_verbal_scale.json).</p>")
+    if m.scores:
+        out.append(_table(["score", "value"], [[k, _fmt(v, 3)] for k, v in m.scores.items()]))
+    out.append(f"<p class='warn' id='match-caveat'>{_e(m.caveat or 'Decision support, not an identification.')}"
+               f"</p>")
+    if m.calibration_sha256:
+        out.append(f"<p class='meta'>Calibration SHA-256 {_e(m.calibration_sha256)}.</p>")
+    return "\n".join(out)
 
 
 def write_report(inp: ReportInputs, path: str | Path) -> Path:
