@@ -40,6 +40,7 @@ sys.path.insert(0, str(REPO))
 
 from fitting import landmarks as lmk
 from matching import metrics as M
+from matching import outline as O
 from matching import population as P
 from matching import synthetic as Y
 from matching.calibration import fit_calibration
@@ -268,8 +269,15 @@ def _real_photo(skin, face, names, c, seed, rng):
         & (uv[:, 1] < cam.height_px)
     if seen.sum() < 4:
         return None, draw
+    pts = np.asarray(skin.vertices)[rng.choice(len(skin.vertices), min(O.OUTLINE_POINTS * 3, len(skin.vertices)),
+                                               replace=False)]
+    sor = [face[k][2] for k in ("soft_supraorbitale_l", "soft_supraorbitale_r") if k in face]
+    top = (np.mean(sor) if sor else max(v[2] for v in face.values())) + O.FOREHEAD_MM
+    _, kept = O.hull_outline(pts, cam.R, cam.t, cam.focal_px, cam.cx_px, cam.cy_px, top)
+    kept = kept + rng.normal(0, 2.0, kept.shape)
     return PhotoRecord(photo_id=f"skin/{c}", width_px=cam.width_px, height_px=cam.height_px,
-                       landmarks={lmk.FACIAL_OF[n]: tuple(uv[k]) for k, n in enumerate(names) if seen[k]}), draw
+                       landmarks={lmk.FACIAL_OF[n]: tuple(uv[k]) for k, n in enumerate(names) if seen[k]},
+                       outline_px=[tuple(p) for p in kept]), draw
 
 
 def real_pairs(args, models, model):
@@ -277,6 +285,8 @@ def real_pairs(args, models, model):
     other real skulls (mismatches), under the fold model that did not train on that head's family."""
     heads = {n: _head(n) for n in HEADS}
     skulls = {"oded": P.load_oded(), **{n: h[0] for n, h in heads.items() if h is not None}}
+    for k, sk in enumerate(skulls.values()):
+        sk.cloud = O.outline_cloud(sk.vertices, sk.faces, np.random.default_rng([args.seed, 4, k]))
     out = {}
     for skin_name, h in heads.items():
         if h is None:
@@ -322,6 +332,8 @@ def setup(args):
     t0 = time.perf_counter()
     bases = P.load_base_skulls()
     persons = P.make_population(bases, args.per_base, seed=args.seed)
+    for i, p in enumerate(persons):  # the outline score's cloud, carried by the skull record
+        p.cloud = O.outline_cloud(p.vertices, p.faces, np.random.default_rng([args.seed, 3, i]))
     G.update(bases=bases, persons=persons, base_names=[b.name for b in bases], seed=args.seed,
              base_idx=[[b.name for b in bases].index(p.base) for p in persons],
              records=[Y.skull_record(p) for p in persons])

@@ -387,6 +387,10 @@ class SkullRecord(Strict):
     landmarks: dict[str, tuple[float, float, float]] = Field(description="cranial landmark name -> xyz mm")
     normals: dict[str, tuple[float, float, float]] = Field(description="cranial landmark name -> outward unit normal")
     centre_mm: Optional[tuple[float, float, float]] = Field(None, description="the mesh's vertex centroid, mm")
+    outline_mm: list[tuple[float, float, float]] = Field(
+        default_factory=list, description="mesh points for the outline score (matching/outline.py), mm")
+    outline_normals: list[tuple[float, float, float]] = Field(
+        default_factory=list, description="outward unit normal at each outline point")
 
     @field_validator("normals")
     @classmethod
@@ -410,6 +414,8 @@ class PhotoRecord(Strict):
     focal: Optional[FocalPrior] = Field(default_factory=FocalPrior)
     landmarks: dict[str, tuple[float, float]] = Field(description="facial landmark name -> (u, v) px")
     placement_sd_px: float = Field(2.0, gt=0, description="landmark placement SD (px): 2 careful manual, 5 detector")
+    outline_px: list[tuple[float, float]] = Field(
+        default_factory=list, description="points on the face's outline (jaw, cheeks, forehead), px")
 
 
 # ---------------------------------------------------------------- fit result

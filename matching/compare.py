@@ -186,6 +186,18 @@ def integrity(fit, X, facial, skull: SkullRecord) -> list[str]:
     return [w.message for w in ws if w.code in INTEGRITY_CODES]
 
 
+def _outline(skull: SkullRecord, photo: PhotoRecord, pri, fit) -> float:
+    """matching.outline.outline_score of the skull record's outline cloud grown by the pairs' prior depths
+    against the photograph's outline points; NaN when either record has none."""
+    if not skull.outline_mm or not photo.outline_px:
+        return math.nan
+    from matching import outline as O
+
+    return O.outline_score(np.asarray(skull.outline_mm, float), np.asarray(skull.outline_normals, float),
+                           pri.anchor_mm, pri.depth_mm, pri.sd_mm, photo.outline_px, fit, photo.placement_sd_px,
+                           O.z_max(skull.landmarks))
+
+
 def _done(out: ComparisonResult, t0: float) -> ComparisonResult:
     out.time_ms = (time.perf_counter() - t0) * 1e3
     return out
@@ -215,6 +227,7 @@ def compare_pair(skull: SkullRecord, photo: PhotoRecord, model=None) -> Comparis
                                       reasons=["the fit gave no usable camera"]), t0)
     scores = S.all_scores(fit, tf, pri, uv, facial, photo.placement_sd_px, fit.focal_bounds_px,
                           getattr(model, "tissue_model", None))
+    scores["outline"] = _outline(skull, photo, pri, fit)
     X = tf.skin_mm if tf is not None else pri.mean_skin()
     reasons = integrity(fit, X, facial, skull)
     out = ComparisonResult(**base, scores={k: (None if not math.isfinite(v) else v) for k, v in scores.items()},

@@ -62,6 +62,7 @@ class Skull:
     landmarks: dict
     normals: dict
     changes: dict = field(default_factory=dict)  # the drawn relative change per dimension
+    cloud: tuple | None = None  # (points (n, 3), normals (n, 3)) for the outline score (matching/outline.py)
 
 
 def load_sds(path: str | Path = SDS) -> dict:

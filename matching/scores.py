@@ -28,8 +28,10 @@
 - `map_cost_ratio` (MAP model only): −ln(cost / (2n − 6)), the whole −2 log posterior at the MAP over its
   expectation under the same-person hypothesis (2n image residuals + 3n + 2 prior terms − (3n + 8) unknowns).
 
-Left out, with the reason: outline agreement (the photo record has no face outline yet: the soft-tissue
-issue's generator and detector provide it); eye fissure against the orbit (needs dacryon, which no skull
+- `outline`: outline agreement, matching/outline.py (its own docstring: the skull's outline grown by the prior
+  against the face's outline points).
+
+Left out, with the reason: eye fissure against the orbit (needs dacryon, which no skull
 at hand has annotated); mouth against the dental arch (needs cheilion and the canine points: not annotated);
 chin against the mental eminence (no published ratio read).
 """
@@ -40,7 +42,8 @@ import math
 import numpy as np
 
 DIRECTION_SD_DEG = 15.0
-SCORES = ("residual", "tissue", "nasal_ratio", "map_prior", "map_image", "map_prior_ratio", "map_cost_ratio")
+SCORES = ("residual", "tissue", "nasal_ratio", "map_prior", "map_image", "map_prior_ratio", "map_cost_ratio",
+          "outline")
 
 
 def _rays(uv, R, t, f, cx, cy) -> tuple[np.ndarray, np.ndarray]:

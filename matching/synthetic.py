@@ -25,7 +25,11 @@ def skull_record(s: Skull, scale: float = 1.0, about: np.ndarray | None = None) 
     size-normalised mismatch: a different skull brought to the true skull's centroid size)."""
     P = {k: np.asarray(v, float) for k, v in s.landmarks.items()}
     c = np.mean(list(P.values()), axis=0) if about is None else about
-    return SkullRecord(skull_id=s.name, centre_mm=tuple(c + scale * (s.vertices.mean(axis=0) - c)),
+    cloud = {}
+    if s.cloud is not None:
+        cloud = dict(outline_mm=[tuple(c + scale * (v - c)) for v in s.cloud[0]],
+                     outline_normals=[tuple(n) for n in s.cloud[1]])
+    return SkullRecord(skull_id=s.name, centre_mm=tuple(c + scale * (s.vertices.mean(axis=0) - c)), **cloud,
                        landmarks={k: tuple(c + scale * (v - c)) for k, v in P.items()},
                        normals={k: tuple(np.asarray(n, float)) for k, n in s.normals.items()})
 
@@ -74,5 +78,17 @@ def photograph(face: dict, skull: Skull, draw: CameraDraw, cranial_set, sigma_px
     if seen.sum() < 4:
         return None, cam
     lm = {lmk.FACIAL_OF[n]: tuple(uv[i]) for i, n in enumerate(names) if seen[i]}
+    outline = []
+    if skull.cloud is not None:
+        from matching import outline as O
+
+        grown = [n for n in skull.landmarks if n in lmk.FACIAL_OF and lmk.FACIAL_OF[n] in face]
+        L = np.array([skull.landmarks[n] for n in grown])
+        depths = np.linalg.norm(np.array([face[lmk.FACIAL_OF[n]] for n in grown]) - L, axis=1)
+        outline = O.face_outline(*skull.cloud, L, depths, cam, O.z_max(skull.landmarks), rng, sigma_px)
+        inside = (outline[:, 0] >= 0) & (outline[:, 0] < cam.width_px) & (outline[:, 1] >= 0) \
+            & (outline[:, 1] < cam.height_px)
+        outline = [tuple(p) for p in outline[inside]]
     return PhotoRecord(photo_id=photo_id, width_px=cam.width_px, height_px=cam.height_px, landmarks=lm,
-                       placement_sd_px=max(sigma_px, 0.5)), cam
+                       placement_sd_px=max(sigma_px, 0.5), outline_px=outline), cam
+
