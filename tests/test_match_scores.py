@@ -115,3 +115,41 @@ def test_too_few_pairs_is_not_assessable(persons):
                         landmarks={"soft_nasion": (50.0, 40.0), "subnasale": (50.0, 60.0)})
     r = C.compare_pair(Y.skull_record(persons[0]), photo, C.MapModel())
     assert not r.assessable and "at least 4" in r.reasons[0] and r.log10_lr is None
+
+
+def test_outline_and_map_ratio_scores_favour_the_own_skull(persons):
+    from matching import compare as C
+    from matching import outline as O
+    from matching import population as P
+    from matching import synthetic as Y
+
+    for i, p in enumerate(persons):
+        p.cloud = O.outline_cloud(p.vertices, p.faces, np.random.default_rng([5, i]))
+    try:
+        recs = [Y.skull_record(p) for p in persons]
+        own, other = [], []
+        for k in range(4):
+            rng = np.random.default_rng([13, k])
+            face = P.grow_face(persons[0], rng)
+            photo, _ = Y.photograph(face, persons[0], Y.draw_camera(rng), None, 2.0, rng, f"p{k}")
+            assert len(photo.outline_px) >= 5  # the skin's projected silhouette below the forehead
+            own.append(C.compare_pair(recs[0], photo).scores)
+            other += [C.compare_pair(r, photo).scores for r in recs[1:]]
+            bare = C.compare_pair(recs[0], photo.model_copy(update={"outline_px": []})).scores
+            assert bare["outline"] is None  # no face outline: no outline score
+        for k in ("outline", "map_prior_ratio", "map_cost_ratio"):
+            assert np.median([s[k] for s in own]) > np.median([s[k] for s in other]), k
+        # under the same-person hypothesis the MAP tissue term is of the order of its expectation (ratio ~ 1)
+        assert all(-1.5 < s["map_prior_ratio"] < 2.5 for s in own)
+    finally:
+        for p in persons:
+            p.cloud = None
+
+
+def test_depth_field_reproduces_landmark_depths_and_spreads_smoothly():
+    from matching import outline as O
+
+    L = np.array([[0.0, 0, 0], [100.0, 0, 0]])
+    d = O.depth_field(np.array([[0.0, 0, 0], [100.0, 0, 0], [50.0, 0, 0]]), L, [4.0, 10.0])
+    assert d[0] == pytest.approx(4.0, abs=0.01) and d[1] == pytest.approx(10.0, abs=0.01)  # kernel 25 mm, 100 mm apart
+    assert d[2] == pytest.approx(7.0, abs=1e-9)  # halfway: the mean
