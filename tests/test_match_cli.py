@@ -67,3 +67,10 @@ def test_compare_bad_input_exits_2_naming_the_file(cases, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "bad.json" in err and "photo" in err and "Traceback" not in err
     assert digibot(["compare", str(skull), str(tmp_path / "missing.json")]) == 2
+
+
+def test_compare_refuses_a_calibration_fitted_on_another_models_scores(cases, capsys):
+    skull, own, _, _ = cases
+    assert digibot(["compare", str(skull), str(own), "--model", "previous", "--fit", "free"]) == 2
+    err = capsys.readouterr().err
+    assert "'map' model" in err and "--model previous" in err and "Traceback" not in err
