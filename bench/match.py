@@ -285,7 +285,7 @@ def real_pairs(args, models, model):
     other real skulls (mismatches), under the fold model that did not train on that head's family."""
     heads = {n: _head(n) for n in HEADS}
     skulls = {"oded": P.load_oded(), **{n: h[0] for n, h in heads.items() if h is not None}}
-    for k, sk in enumerate(skulls.values()):
+    for k, sk in enumerate(skulls.values() if args.outline else []):
         sk.cloud = O.outline_cloud(sk.vertices, sk.faces, np.random.default_rng([args.seed, 4, k]))
     out = {}
     for skin_name, h in heads.items():
@@ -332,7 +332,7 @@ def setup(args):
     t0 = time.perf_counter()
     bases = P.load_base_skulls()
     persons = P.make_population(bases, args.per_base, seed=args.seed)
-    for i, p in enumerate(persons):  # the outline score's cloud, carried by the skull record
+    for i, p in enumerate(persons if args.outline else []):  # the outline score's cloud, in the skull record
         p.cloud = O.outline_cloud(p.vertices, p.faces, np.random.default_rng([args.seed, 3, i]))
     G.update(bases=bases, persons=persons, base_names=[b.name for b in bases], seed=args.seed,
              base_idx=[[b.name for b in bases].index(p.base) for p in persons],
@@ -381,6 +381,8 @@ def main(argv=None) -> int:
     ap.add_argument("--fit", choices=["free", "profile"], default="profile",
                     help="with --model previous: as digibot fit ran it (profile, ~0.1 s) or its two-pass core (free, "
                          "~0.01 s; its focal length lands on a bound far more often: not assessable)")
+    ap.add_argument("--no-outline", dest="outline", action="store_false",
+                    help="skip the outline score (about 2/3 of a comparison's time; it is not fused)")
     ap.add_argument("--features", default=None, help="comma-separated scores to fuse (default: FUSED of the model)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
@@ -437,7 +439,7 @@ def main(argv=None) -> int:
                             "craniometric_sd": sd_report, "how": "matching/population.py module docstring"}
     result["config"] = {"cameras_per_skull": args.cameras, "nearest_mismatches": NEAREST,
                         "random_mismatches": RANDOM_MISMATCHES, "n_boot": args.n_boot, "model": args.model,
-                        "fused": list(G["fused"]),
+                        "fused": list(G["fused"]), "outline": args.outline,
                         "fit": args.fit if args.model == "previous" else "map",
                         "seed": args.seed, "pose_deg": Y.POSE_DEG, "f35_mm": Y.F35_MM, "face_px": Y.FACE_PX,
                         "f35_convention": "on the image width (36 mm)", "runtime_s": round(time.perf_counter() - t0, 1)}
