@@ -3,12 +3,10 @@ case's tissue overrides), the previous fit stays a named option, and integrity w
 plausibility checks."""
 import numpy as np
 import pytest
-import trimesh
+from fit_helpers import skin_case
 
 from digibot.schemas import Case, FileRef, Landmark2D, Photo, TissueDepth
 from fitting import landmarks as lmk
-from fitting import tissue
-from fitting.synthetic import CameraDraw, place_camera
 
 REPO = lmk.REPO
 SKULL = REPO / "data" / "skull-oded" / "skull_mm.ply"
@@ -18,13 +16,8 @@ SKULL = REPO / "data" / "skull-oded" / "skull_mm.ply"
 def case():
     ann = lmk.embedded_skull_landmarks()
     names = [n for n in lmk.FACIAL_OF if n in ann.as_dict()]
-    mesh = trimesh.load(SKULL, force="mesh", process=False)
-    table = tissue.load_table()
-    depth = {n: table[n] if n in table else tissue.generic_depth(n, table) for n in names}
-    skin = tissue.offset_landmarks(mesh, {n: ann.points([n])[0] for n in names}, depth)
-    X = np.array([skin[n] for n in names])
-    cam = place_camera(CameraDraw(15.0, -5.0, 2.0, 70.0, 700.0, 0.0, 0.0), X.mean(axis=0), 139.0)
-    uv = cam.project(X) + np.random.default_rng(4).normal(0, 2.0, (len(X), 2))
+    _, _, _, uv = skin_case(names)
+    uv = uv + np.random.default_rng(4).normal(0, 2.0, uv.shape)
     face = [Landmark2D(name=f, uv_px=tuple(p)) for f, p in zip(lmk.facial_names(names), uv)]
     over = [TissueDepth(landmark="nasion", depth_mm=9.0, sd_mm=1.5)]
     return Case(case_id="c", skull=FileRef.of(SKULL), skull_landmarks=ann.get(names), tissue=over,
