@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from digibot.paths import SKULL_MESH
-from digibot.schemas import Case, EnhanceStep, FileRef, FitResult, Landmark2D, Photo
+from digibot.schemas import FIT_SCHEMA_VERSION, Case, EnhanceStep, FileRef, FitResult, Landmark2D, Photo
 from fitting import camera as camlib
 from fitting import digest
 from fitting import landmarks as lmk
@@ -53,7 +53,7 @@ def _edited(case: Case, **change) -> Case:
 def test_the_fit_records_the_digest_of_what_it_read(made):
     res, fit, _ = made
     case = Case.load(res.case_path)
-    assert fit.schema_version == 2 and fit.loss == "none"
+    assert fit.schema_version == FIT_SCHEMA_VERSION == 3 and fit.loss == "none"
     fields = digest.case_fields(case, digest.skull_file_sha256(case, res.case_path.parent))
     # the documented recipe, recomputed independently: canonical JSON (sorted keys, no whitespace), SHA-256
     text = json.dumps(fields, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
