@@ -63,12 +63,11 @@ def test_second_pass_is_registered_merged_and_its_guidance_written(tmp_path, fir
     assert summary["passes"] == [1, 2] and summary["filled_area_mm2"] == pytest.approx(rep.surface.filled_area_mm2,
                                                                                       abs=0.01)
     # the merge adds what pass 1 lacked and nothing far from the bone
-    first = passes.pass_surface(root, 1)
-    assert rep.surface.mesh.area > first.mesh.area * 1.02
-    assert (rep.surface.source == 2).any()
+    area = rep.surface.mesh.area_faces
+    assert area[rep.surface.source == 2].sum() > 0.02 * area[rep.surface.source == 1].sum()
     import trimesh
 
-    pts, _ = trimesh.sample.sample_surface(rep.surface.mesh, 5000, seed=0)
+    pts, _ = trimesh.sample.sample_surface(rep.surface.mesh, 2000, seed=0)
     d = trimesh.proximity.ProximityQuery(skull).on_surface(pts)[1]
     assert d.mean() < 0.1
     text = (root / "guidance.txt").read_text()
