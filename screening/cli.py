@@ -120,6 +120,7 @@ def _screen(argv) -> int:
     if a.photos is None and a.db is None:
         return bad("give the photo set: --photos DIR, or --db URL of a database filled by `screen import`")
     try:
+        _refuse_inputs(a)
         eng = db.open_db(a.db or _default_db(a.out))
         model = default_model(a.calibration, a.fit_mode)
         rows = photos.read_photo_dir(a.photos) if a.photos else _db_photos(eng)
@@ -153,6 +154,29 @@ def _screen(argv) -> int:
     for d in dirs:
         print(f"{d}/summary.html")
     return 2 if skull_errors else 0
+
+
+def _refuse_inputs(a) -> None:
+    """Before any work: --out is a folder that is not the photo folder, and neither it nor a SQLite --db is
+    one of the inputs (a skull, a file a skull case references, a photo record, the calibration)."""
+    from digibot import outputs
+
+    out = Path(a.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {a.out}: is a file; give a folder (one sub-folder per skull is written there)")
+    if a.photos and out.exists() and out.resolve() == Path(a.photos).resolve():
+        raise ValueError(f"--out {a.out}: is the photo folder; give another folder")
+    read = [*a.skulls, a.photos, a.calibration if a.calibration != "none" else None]
+    for p in a.skulls:
+        try:
+            from digibot.schemas import Case
+
+            read += outputs.case_files(Case.load(p), p)
+        except (ValueError, OSError):
+            pass  # not a case (a skull record), or a bad one: read_skull names what is wrong
+    sqlite = a.db[len("sqlite:///"):] if a.db and a.db.startswith("sqlite:///") else (
+        a.db if a.db and "://" not in a.db else None)
+    outputs.refuse_inputs({"--out": out / "screen.sqlite" if a.db is None else None, "--db": sqlite}, read)
 
 
 def _default_db(out: str) -> str:

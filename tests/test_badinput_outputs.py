@@ -79,7 +79,7 @@ def inputs(tmp_path_factory):
                "scandir": scan, "folder": scan, "resume": scan, "head_landmarks": d / "head.json",
                "photo": d / "photo.png", "skull": d / "skull.ply", "face_landmarks": d / "face.csv",
                "skull_landmarks": d / "skull-landmarks.json",
-               "skull_case": d / "case.json", "photos": d / "case.json"}
+               "skull_case": d / "case.json", "photos": d / "case.json", "skulls": d / "case.json"}
     config = {"scan": d / "scan-config.json", "demo": d / "demo-config.json"}
     return d, by_dest, config
 

@@ -104,3 +104,14 @@ def test_bad_arguments_are_one_line_and_exit_2(inputs, tmp_path, capsys, args, n
 
 def test_the_top_command_lists_screen():
     assert "screen" in top.usage() and top.COMMANDS["screen"][0] == "screening.cli"
+
+
+def test_no_output_overwrites_an_input(inputs, tmp_path, capsys):
+    d, skulls, case, _ = inputs
+    before = skulls[0].read_bytes()
+    for extra, needle in ((["--db", f"sqlite:///{skulls[0]}", "--out", tmp_path], "is an input of this command"),
+                          (["--out", skulls[0]], "is a file; give a folder"),
+                          (["--out", d / "photos"], "is the photo folder")):
+        code, _, err = _run([skulls[0], "--photos", d / "photos", *extra], capsys)
+        assert code == 2 and needle in err and err.count("\n") == 1
+    assert skulls[0].read_bytes() == before and not list((d / "photos").glob("*.sqlite"))
