@@ -222,12 +222,48 @@ def test_undo_and_redo_survive_a_restart_and_stale_edits_are_refused(case_dir):
     assert [json.loads(x)["kind"] for x in (case_dir / LOG_FILE).read_text().splitlines()] == ["edit", "undo", "redo"]
 
 
-def test_app_on_a_folder_that_is_not_a_case_exits_2_with_one_line(tmp_path, capsys):
+def test_app_on_a_case_that_is_not_valid_exits_2_with_one_line(tmp_path, capsys):
     from digibot import cli
 
+    (tmp_path / "case.json").write_text('{"schema_version": 3, "case_id": ""}')
     assert cli.main(["app", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("digibot app:") and "case.json" in err and "\n" not in err
+
+
+def test_a_new_case_is_made_from_uploads_in_the_folder_given(tmp_path, monkeypatch):
+    from app_helpers import PORTRAIT, skull_landmark_file
+    from digibot import paths
+
+    root = tmp_path / "new"
+    root.mkdir()
+    httpd = serve(None, "127.0.0.1", 0, new_case=root)
+    threading.Thread(target=httpd.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True).start()
+    try:
+        get = Client(httpd)
+        status, _, body = get("GET", "/")
+        assert status == 200 and b"new.js" in body
+        assert get("GET", "/api/mesh")[0] == 409 and get.post("/api/create", b"{}")[0] == 400  # nothing yet
+        up = lambda role, p, name=None: get.post(f"/api/upload?role={role}&name={name or p.name}", p.read_bytes())
+        assert up("photo", PORTRAIT, "photo.exe")[0] == 400 and up("skull", PORTRAIT)[0] == 400  # wrong kinds
+        monkeypatch.setenv("DIGIBOT_MAX_MPX", "0.1")  # the portrait is 0.26 Mpx: over this budget
+        status, _, body = up("photo", PORTRAIT)
+        assert status == 400 and "budget" in json.loads(body)["error"]
+        monkeypatch.delenv("DIGIBOT_MAX_MPX")
+        assert up("photo", PORTRAIT)[0] == 200 and up("skull", paths.SKULL_MESH)[0] == 200
+        assert up("skull_landmarks", skull_landmark_file(tmp_path / "some.mrk.json"))[0] == 200
+        status, _, body = up("face_landmarks", DLIB)
+        assert status == 200 and set(json.loads(body)["staged"]) == {"photo", "skull", "skull_landmarks",
+                                                                      "face_landmarks"}
+        status, _, body = get.post("/api/create", b"{}")
+        assert status == 200, body
+        st = json.loads(get("GET", "/api/state")[2])
+        assert st["case_id"] == "new" and len(st["face"]) >= 4 and st["fit"] is not None  # those with a partner
+        assert (root / "case.json").is_file() and not (root / ".uploads").exists()
+        assert get("GET", "/api/mesh")[0] == 200 and b"app.js" in get("GET", "/")[2]
+    finally:
+        httpd.shutdown()
+        httpd.server_close()
 
 
 def test_the_quick_fit_has_the_checked_fits_camera_and_the_check_follows(case_dir):

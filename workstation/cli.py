@@ -1,14 +1,16 @@
 """`digibot app CASE_DIR [--host H] [--port P]`: the examiner's workstation in a browser (README).
 
 Local only by default (127.0.0.1, no token); with --host the server is reachable from elsewhere and a
-random access token is required (printed with the URL). Exit 2 for a folder that is not a valid case,
-1 for a server that cannot start (the port taken).
+random access token is required (printed with the URL). A folder with no case.json yet (or none at all)
+opens on a form that makes the case from an uploaded photograph and skull. Exit 2 for a case that is not
+valid, 1 for a server that cannot start (the port taken).
 """
 from __future__ import annotations
 
 import argparse
 import os
 import sys
+from pathlib import Path
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -29,21 +31,28 @@ def main(argv: list[str] | None = None) -> int:
     from workstation.server import serve
     from workstation.session import Session
 
+    root = Path(a.case_dir)
+    fresh = not (root / "case.json").exists() and (not root.exists() or root.is_dir())
     try:
-        session = Session(a.case_dir)
+        if fresh:  # the page makes the case first (photograph and skull uploaded)
+            root.mkdir(parents=True, exist_ok=True)
+        session = None if fresh else Session(root)
     except (ValueError, KeyError, OSError) as e:
         print(f"digibot app: {e}", file=sys.stderr)
         return exit_code(e)
     token = guard.new_token(a.host)
     try:
-        httpd = serve(session, a.host, a.port, token)
+        httpd = serve(session, a.host, a.port, token, new_case=root if fresh else None)
     except OSError as e:
         print(f"digibot app: cannot listen on {a.host}:{a.port}: {e.strerror or e} (give another --port)",
               file=sys.stderr)
         return 1
     host = a.host if ":" not in a.host else f"[{a.host}]"
     url = f"http://{host}:{httpd.server_address[1]}/" + (f"?token={token}" if token else "")
-    print(f"digibot app: case {session.case.case_id} ({session.root})", flush=True)
+    if session is None:
+        print(f"digibot app: new case in {root.resolve()}: load the photograph and the skull in the page", flush=True)
+    else:
+        print(f"digibot app: case {session.case.case_id} ({session.root})", flush=True)
     print(f"  open {url}", flush=True)
     if token:
         print("  (the token is needed: the server listens beyond this machine)", flush=True)

@@ -7,6 +7,8 @@ requests a second; a framework would add a dependency and nothing this needs).
     GET  /report           the report of the current fit (a page that waits while it renders)
     POST /api/edit         {"base": rev, "changes": [{"side", "name", "at" | null, "how"}]}
     POST /api/undo, /api/redo  {"base": rev}                  POST /api/import?name=FILE  a landmark file's bytes
+On a folder with no case yet: GET / is the new-case form (static/new.html), POST /api/upload?role=R&name=FILE
+its files, POST /api/create makes the case (workstation/newcase.py); everything else waits for the case.
 POSTs need the header `X-Digibot: 1` (a page elsewhere cannot send it without a CORS preflight, never granted).
 """
 from __future__ import annotations
@@ -28,6 +30,8 @@ from pydantic import ValidationError
 
 from digibot.errors import validation_message
 from workstation import guard
+from workstation.newcase import NewCase
+from workstation.newcase import limit as newcase_limit
 from workstation.session import FIT_FILE, Session, Stale
 
 STATIC = Path(__file__).resolve().parent / "static"
@@ -47,9 +51,9 @@ def mesh_bytes(mesh) -> bytes:
 class App:
     """The server's shared state: the session, the token, where it listens, the report's revision."""
 
-    def __init__(self, session: Session, host: str, token: str | None):
-        self.session, self.host, self.token = session, host, token
-        self.mesh = mesh_bytes(session.mesh)
+    def __init__(self, session: Session | None, host: str, token: str | None, new: NewCase | None = None):
+        self.session, self.host, self.token, self.new = session, host, token, new
+        self.mesh = mesh_bytes(session.mesh) if session is not None else b""
         self.report_revision = self.report_running = -1
         self.report_error = ""
         self.report_lock = threading.Lock()
@@ -194,9 +198,15 @@ class Handler(BaseHTTPRequestHandler):
             if q is not None and self.app.token is not None:  # the token becomes a cookie; the URL loses it
                 cookie = f"{guard.COOKIE}={q}; HttpOnly; SameSite=Strict; Path=/"
                 return self._send(303, b"", "text/plain", {"Location": "/", "Set-Cookie": cookie})
-            return self._file(STATIC / "index.html")
+            return self._file(STATIC / ("index.html" if s is not None else "new.html"))
         if path.startswith("/static/"):
             return self._file(guard.inside(STATIC, path[len("/static/"):]))
+        if path == "/favicon.ico":
+            return self._send(204, b"", "image/x-icon")
+        if s is None:
+            if path == "/api/state":
+                return self._json(self.app.new.state())
+            raise guard.Refused(409, "no case yet: upload the photograph and the skull first")
         if path == "/api/state":
             return self._json(s.state())
         if path == "/api/mesh":
@@ -207,8 +217,6 @@ class Handler(BaseHTTPRequestHandler):
             return self._file(s.photo_path)
         if path.startswith("/files/"):
             return self._file(guard.inside(s.root, path[len("/files/"):]), guard.REPORT_CSP)
-        if path == "/favicon.ico":
-            return self._send(204, b"", "image/x-icon")
         if path == "/report":
             where = self.app.report()
             if where is not None:
@@ -222,6 +230,8 @@ class Handler(BaseHTTPRequestHandler):
         if self.headers.get("X-Digibot") != "1":
             raise guard.Refused(403, "POST without the X-Digibot header (requests from other pages are refused)")
         path, s = url.path, self.app.session
+        if s is None:
+            return self._new_case(url)
         if path == "/api/import":
             name = guard.import_name(parse_qs(url.query).get("name", [""])[0])
             stored = s.import_file(name, self._body(guard.MAX_IMPORT_BYTES))
@@ -245,6 +255,22 @@ class Handler(BaseHTTPRequestHandler):
         self._json(s.state())
 
 
+    def _new_case(self, url):
+        new, q = self.app.new, parse_qs(url.query)
+        if url.path == "/api/upload":
+            role, name = q.get("role", [""])[0], q.get("name", [""])[0]
+            new.stage(role, name, self._body(newcase_limit(role)))
+            return self._json(new.state())
+        if url.path == "/api/create":
+            with self.app.report_lock:  # one create at a time
+                if self.app.session is None:
+                    session = new.create()
+                    self.app.mesh = mesh_bytes(session.mesh)
+                    self.app.session = session
+            return self._json({"created": True})
+        raise guard.Refused(409, "no case yet: upload the photograph and the skull first")
+
+
 def _at(v):
     if v is None:
         return None
@@ -253,10 +279,13 @@ def _at(v):
     return tuple(float(x) for x in v)
 
 
-def serve(session: Session, host: str = "127.0.0.1", port: int = 8765, token: str | None = None) -> ThreadingHTTPServer:
-    """A server bound to (host, port) (port 0: any free one) over `session`; call serve_forever() on it."""
+def serve(session: Session | None, host: str = "127.0.0.1", port: int = 8765, token: str | None = None,
+          new_case: str | Path | None = None) -> ThreadingHTTPServer:
+    """A server bound to (host, port) (port 0: any free one) over `session`, or with session None over the folder
+    `new_case` where the page makes a case first (workstation/newcase.py); call serve_forever() on it."""
     httpd = ThreadingHTTPServer((host, port), Handler)
     httpd.daemon_threads = True
-    httpd.app = App(session, host, token)  # type: ignore[attr-defined]
+    new = NewCase(new_case) if session is None else None
+    httpd.app = App(session, host, token, new)  # type: ignore[attr-defined]
     httpd.app.port = httpd.server_address[1]  # type: ignore[attr-defined]
     return httpd
