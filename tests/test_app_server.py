@@ -111,6 +111,19 @@ def test_a_page_elsewhere_cannot_reach_the_local_server(server):
     assert status == 403 and b"X-Digibot" in body  # a cross-site form post cannot add the header
 
 
+def test_a_refused_request_with_a_body_does_not_poison_the_connection(server):
+    s, get = server
+    c = http.client.HTTPConnection("127.0.0.1", get.port, timeout=30)
+    c.request("POST", "/api/undo", body=b'{"base": 0}', headers={"Host": get.host_header})  # no X-Digibot
+    r = c.getresponse()
+    assert r.status == 403 and r.getheader("Connection") == "close"
+    r.read()
+    c.request("GET", "/api/state", headers={"Host": get.host_header})  # http.client reconnects after a close
+    r = c.getresponse()
+    assert r.status == 200 and json.loads(r.read())["revision"] == s.revision
+    c.close()
+
+
 def test_beyond_the_loopback_the_token_is_required(case_dir):
     s = Session(case_dir)
     token = guard.new_token("127.0.0.2")

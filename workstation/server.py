@@ -135,7 +135,12 @@ class Handler(BaseHTTPRequestHandler):
         self._send(status, json.dumps(obj).encode(), "application/json")
 
     def _error(self, status: int, message: str):
-        self._json({"error": message}, status)
+        extra = {}
+        if not getattr(self, "_read", True) and (self.headers.get("Content-Length") or "0") != "0":
+            # answered before its body was read: the unread bytes must not be taken for the next request
+            self.close_connection = True
+            extra = {"Connection": "close"}
+        self._send(status, json.dumps({"error": message}).encode(), "application/json", extra)
 
     def _file(self, path: Path, csp: str = guard.CSP):
         suffix = "".join(path.suffixes[-1:]).lower()
@@ -157,15 +162,16 @@ class Handler(BaseHTTPRequestHandler):
             raise guard.Refused(400, "Content-Length is not a number") from None
         if n > limit:
             raise guard.Refused(413, f"{n} bytes is more than the {limit} bytes allowed here")
+        self._read = True
         return self.rfile.read(n)
 
     def _run(self, fn):
         url = urlsplit(self.path)
+        self._read = False
         try:
             self._guard(url)
             fn(url)
         except guard.Refused as e:
-            self.close_connection = e.status == 413  # the unread body must not be taken for the next request
             self._error(e.status, str(e))
         except Stale as e:
             self._error(409, str(e))
@@ -262,6 +268,7 @@ class Handler(BaseHTTPRequestHandler):
             new.stage(role, name, self._body(newcase_limit(role)))
             return self._json(new.state())
         if url.path == "/api/create":
+            self._body(guard.MAX_JSON_BYTES)  # read, so the connection's next request starts where it should
             with self.app.report_lock:  # one create at a time
                 if self.app.session is None:
                     session = new.create()
