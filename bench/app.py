@@ -5,9 +5,10 @@
 On the demo's case (its 3000 × 4000 px photograph fitted to the photo pane of a 1600 × 1000 viewport), N seeded
 drags of facial landmarks (default 50, 4–16 screen px each way). Each is timed in the page from the pointerup
 that ends it to the end of the first overlay frame tagged with the fit revision the server returned for it
-(the frame's WebGL work waited for: a 1-pixel readPixels): `drag_to_overlay_ms_median` and `_p95`. Also the
-server's fit time per drag, and `app_start_s`: from `digibot app` started to its URL printed (the server
-answers), and `page_ready_s`: from the page opened to the photograph, the skull and the first overlay shown.
+(the frame's WebGL work waited for: a 1-pixel readPixels): `drag_to_overlay_ms_median` and `_p95`. Also: the
+server's fit time, the time to the server's answer in the page, the frame's own drawing time (medians), and
+`app_start_s`: from `digibot app` started to its URL printed (the server answers), and `page_ready_s`: from
+the page opened to the photograph, the skull and the first overlay shown.
 `--demo DIR`: a finished `digibot demo --out DIR` (else the demo runs first, into a temporary folder).
 """
 from __future__ import annotations
@@ -64,7 +65,7 @@ def _drag(page, rng, names):
             "(n) => [window.digibot.drags.slice(n), document.getElementById('status').textContent]", n))) from None
     return page.evaluate("""(n) => { const d = window.digibot.drags[n];
         const f = window.digibot.frames.find((f) => f.revision === d.revision);
-        return [f.t - d.t, window.digibot.app.state.fit_ms, d.answered - d.t]; }""", n)
+        return [f.t - d.t, window.digibot.app.state.fit_ms, d.answered - d.t, f.work_ms]; }""", n)
 
 
 def run(drags: int, demo_dir: Path | None) -> dict:
@@ -87,12 +88,13 @@ def run(drags: int, demo_dir: Path | None) -> dict:
                 names = [lm.name for lm in case.face_landmarks]
                 got = np.array([_drag(page, rng, names) for _ in range(drags)])
                 errors = list(rec.errors)
-    lat, fit, answer = got[:, 0], got[:, 1], got[:, 2]
+    lat, fit, answer, work = got[:, 0], got[:, 1], got[:, 2], got[:, 3]
     return {"drag_to_overlay_ms_median": round(float(np.median(lat)), 1),
             "drag_to_overlay_ms_p95": round(float(np.percentile(lat, 95)), 1),
             "drag_to_overlay_ms_max": round(float(lat.max()), 1),
             "fit_ms_median": round(float(np.median(fit)), 1),
             "answer_ms_median": round(float(np.median(answer)), 1),  # pointerup to the server's answer in the page
+            "frame_work_ms_median": round(float(np.median(work)), 1),  # the overlay frame's own drawing
             "drags": drags,
             "app_start_s": round(start_s, 2), "page_ready_s": round(ready_s, 2),
             "viewport_px": list(VIEWPORT), "photo_px": [case.photo.width_px, case.photo.height_px],

@@ -26,7 +26,7 @@ from workstation import suggest
 CASE_FILE, FIT_FILE, LOG_FILE = "case.json", "fit.json", "edits.jsonl"
 FACE_FILE, SKULL_FILE = "landmarks_face.csv", "landmarks_skull.mrk.json"  # written beside the case, every edit
 APP_SOURCE = "digibot app"
-CHECK_AFTER_S = 0.3  # the pair check waits for this pause in the edits (a drag sequence is not slowed by it)
+CHECK_AFTER_S = 1.0  # the pair check waits for this pause in the edits, so it never slows a run of drags
 SIDES = ("face", "skull")
 
 

@@ -82,7 +82,7 @@ class App {
   async awaitCheck(revision) {
     if (this.checking === revision) return;
     this.checking = revision;
-    await new Promise((res) => setTimeout(res, 700));
+    await new Promise((res) => setTimeout(res, 1600));
     this.checking = null;
     if (this.state.revision !== revision) return;
     const st = await this.get('/api/state');

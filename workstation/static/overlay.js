@@ -165,13 +165,15 @@ export class OverlayPane {
     cancelAnimationFrame(this.raf);
     const rev = this.revision;
     this.raf = requestAnimationFrame(() => {
+      const t0 = performance.now();
       this.drawSkull();
       this.compose();
       this.drawMarks();
       const gl = this.renderer.getContext();
       gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, new Uint8Array(4));  // wait for the GPU: honest timing
       this.renderer.domElement.dataset.revision = rev;
-      window.digibot.frames.push({ revision: rev, t: performance.now(), mode: this.mode });
+      const t = performance.now();
+      window.digibot.frames.push({ revision: rev, t, mode: this.mode, work_ms: t - t0 });
     });
   }
 
