@@ -589,7 +589,7 @@ def main(argv=None) -> int:
                          "face_width": "soft zygion to soft zygion", "seeds": SEEDS, "posterior_draws": DRAWS,
                          "model": model.as_dict(), "model_id": model_id(tissue.load_table(), model),
                          "median_ms_outline": None, "outline_term": "not implemented: the fit has no outline term yet",
-                         "pfl_prior": "not measured: needs dacryon/endocanthion pairs and EXIF cases"}}
+                         "pfl_prior": "not built, so not measured (docs/fitting.md, \"Not built\")"}}
     if args.variants:
         result["generic_variants"] = variants(n_cams)
     elif args.train:
