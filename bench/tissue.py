@@ -364,6 +364,35 @@ def load_real_head(name: str):
     return head, skull, skin
 
 
+def head_pairs(head, skull: Skull):
+    """(cranial names, facial names, bone (n, 3), skin (n, 3), the skin's landmark names) of a real head's pairs
+    annotated on both sides."""
+    have_b, have_s = set(skull.names), {lm.name for lm in head.skin.landmarks}
+    cranial = [c for c in lmk.FACIAL_OF if c in have_b and lmk.FACIAL_OF[c] in have_s]
+    facial = lmk.facial_names(cranial)
+    return cranial, facial, head.skull.points(cranial), head.skin.points(facial), have_s
+
+
+def head_cameras(rng, n_cams: int, skin, skin_mesh, zyg, eyes):
+    """Per camera with ≥ 5 visible landmarks: (camera, uv (n, 2) with σ = 1 px, visible (n,), IEC px, the
+    substitute IEC px). skin (n, 3) the head's skin landmarks, zyg (2, 3) its soft zygia, eyes (2, 3) its
+    ectocanthia or None (the IEC is then the substitute, IEC_SUBSTITUTE)."""
+    zyg_mm = float(np.linalg.norm(zyg[0] - zyg[1]))
+    for _ in range(n_cams):
+        cam = place_camera(draw_camera(rng), skin.mean(axis=0), zyg_mm, W, H)
+        uv = cam.project(skin) + rng.normal(size=(len(skin), 2))
+        vis = visible_on_skin(skin_mesh, skin, cam) & inside(uv)
+        if vis.sum() < 5:
+            continue
+        zp = cam.project(zyg)
+        iec_sub = IEC_MEAN_MM * float(np.linalg.norm(zp[0] - zp[1])) / zyg_mm
+        if eyes is None:
+            yield cam, uv, vis, iec_sub, iec_sub
+        else:
+            e = cam.project(eyes)
+            yield cam, uv, vis, float(np.linalg.norm(e[0] - e[1])), iec_sub
+
+
 def real_heads(n_cams: int, model: TissueModel, with_today: bool = True):
     """Every head of HEADS: none / today / model over n_cams cameras each (module docstring)."""
     return {name: real_head(name, n_cams, model, with_today) for name in HEADS}
@@ -373,14 +402,10 @@ def real_head(name: str, n_cams: int, model: TissueModel, with_today: bool = Tru
     """One real head's figures for none / today / model, its pairs, its per-pair skin errors."""
     head, skull, skin_mesh = load_real_head(name)
     excl = HEADS[name]["exclude_head"]
-    have_b, have_s = set(skull.names), {lm.name for lm in head.skin.landmarks}
-    cranial = [c for c in lmk.FACIAL_OF if c in have_b and lmk.FACIAL_OF[c] in have_s]
-    facial = lmk.facial_names(cranial)
-    bone, skin = head.skull.points(cranial), head.skin.points(facial)
+    cranial, facial, bone, skin, have_s = head_pairs(head, skull)
     has_eyes = {"ectocanthion_l", "ectocanthion_r"} <= have_s
     eyes = head.skin.points(["ectocanthion_l", "ectocanthion_r"]) if has_eyes else None
     zyg = head.skin.points(["soft_zygion_l", "soft_zygion_r"])
-    zyg_mm = float(np.linalg.norm(zyg[0] - zyg[1]))
     table = tissue.load_table(exclude_head=excl)
     pairs = tissue.load_pairs(exclude_head=excl)
     # as digibot fit does: a pair without a table depth gets the generic prior of the (remaining) table
@@ -391,20 +416,9 @@ def real_head(name: str, n_cams: int, model: TissueModel, with_today: bool = Tru
     fr = (f35_to_px(F35[0], W), f35_to_px(F35[1], W))
     rows = {"none": [], "today": [], "model": []}
     jobs, skin_err, sub_ratio = [], {f: [] for f in facial}, []
-    for _ in range(n_cams):
-        cam = place_camera(draw_camera(rng), skin.mean(axis=0), zyg_mm, W, H)
-        uv = cam.project(skin) + rng.normal(size=(len(skin), 2))
-        vis = visible_on_skin(skin_mesh, skin, cam) & inside(uv)
-        if vis.sum() < 5:
-            continue
-        zp = cam.project(zyg)
-        iec_sub = IEC_MEAN_MM * float(np.linalg.norm(zp[0] - zp[1])) / zyg_mm
+    for cam, uv, vis, iec, iec_sub in head_cameras(rng, n_cams, skin, skin_mesh, zyg, eyes):
         if has_eyes:
-            e = cam.project(eyes)
-            iec = float(np.linalg.norm(e[0] - e[1]))
             sub_ratio.append(iec_sub / iec)
-        else:
-            iec = iec_sub
         base = solve(bone[vis], uv[vis], (W, H), focal_prior=FocalPrior())
         rows["none"].append(score(base, cam, skull, iec, uncertainty=False))
         t0, c0 = time.perf_counter(), time.process_time()
@@ -468,12 +482,8 @@ def variants(n_cams: int) -> dict:
     for name in HEADS:
         head, skull, skin_mesh = load_real_head(name)
         excl = HEADS[name]["exclude_head"]
-        have_b, have_s = set(skull.names), {lm.name for lm in head.skin.landmarks}
-        cranial = [c for c in lmk.FACIAL_OF if c in have_b and lmk.FACIAL_OF[c] in have_s]
-        facial = lmk.facial_names(cranial)
-        bone, skin = head.skull.points(cranial), head.skin.points(facial)
+        cranial, facial, bone, skin, have_s = head_pairs(head, skull)
         zyg = head.skin.points(["soft_zygion_l", "soft_zygion_r"])
-        zyg_mm = float(np.linalg.norm(zyg[0] - zyg[1]))
         eyes = head.skin.points(["ectocanthion_l", "ectocanthion_r"]) if "ectocanthion_l" in have_s else None
         table = tissue.load_table(exclude_head=excl)
         pri = build_priors(skull.mesh, cranial, bone, table, facial, pairs=tissue.load_pairs(exclude_head=excl))
@@ -481,18 +491,7 @@ def variants(n_cams: int) -> dict:
         V = generic_variants(pri, generic, cranial)
         rows = {k: [] for k in ["none", *V]}
         rng = np.random.default_rng(SEEDS["real_heads"])  # the same cameras as real_head's
-        for _ in range(n_cams):
-            cam = place_camera(draw_camera(rng), skin.mean(axis=0), zyg_mm, W, H)
-            uv = cam.project(skin) + rng.normal(size=(len(skin), 2))
-            vis = visible_on_skin(skin_mesh, skin, cam) & inside(uv)
-            if vis.sum() < 5:
-                continue
-            zp = cam.project(zyg)
-            if eyes is not None:
-                e = cam.project(eyes)
-                iec = float(np.linalg.norm(e[0] - e[1]))
-            else:
-                iec = IEC_MEAN_MM * float(np.linalg.norm(zp[0] - zp[1])) / zyg_mm
+        for cam, uv, vis, iec, _ in head_cameras(rng, n_cams, skin, skin_mesh, zyg, eyes):
             base = solve(bone[vis], uv[vis], (W, H), focal_prior=FocalPrior())
             rows["none"].append(score(base, cam, skull, iec, uncertainty=False))
             for k, p in V.items():
