@@ -27,9 +27,10 @@ def _parser() -> argparse.ArgumentParser:
                     help="loss: auto (default) = huber with the tissue model, least squares (none) with --no-tissue "
                          "or with a solver that has no robust loss; huber and cauchy need --solver exact")
     ap.add_argument("--seed", type=int, default=None, help="seed of the stochastic solver (ga only; default 0)")
-    ap.add_argument("--outline", choices=["auto", "on", "off"], default="auto",
+    ap.add_argument("--face-outline", choices=["auto", "on", "off"], default="auto",
                     help="the face outline (photo.outline) as a term of the tissue fit: auto (default) = on when "
-                         "the case has an outline (docs/fitting.md \"The face outline\")")
+                         "the case has an outline (docs/fitting.md \"The face outline\"; not --outline: a flag "
+                         "starting with --out names an output, digibot/outputs.py)")
     return ap
 
 
@@ -69,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
         outputs.refuse_inputs({"--out": a.out}, [a.case, *outputs.case_files(case, a.case)])
         check_photo(case.photo, case_dir(a.case))
         res = fit_case(case, solver=a.solver, use_tissue=not a.no_tissue, robust=a.robust,
-                       base_dir=case_dir(a.case), seed=a.seed, outline=a.outline)
+                       base_dir=case_dir(a.case), seed=a.seed, outline=a.face_outline)
     except FitFailed as e:
         print(f"digibot fit: {_once(a.case, e)}", file=sys.stderr)
         return 1

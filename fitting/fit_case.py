@@ -136,7 +136,7 @@ def fit_case(case: Case, solver: str = "exact", use_tissue: bool = True, robust:
     from fitting.outline import resolve_mode
 
     if outline == "on" and not (use_tissue and solver == "exact"):
-        raise ValueError("--outline on needs the tissue model and --solver exact (the MAP tissue fit)")
+        raise ValueError("--face-outline on needs the tissue model and --solver exact (the MAP tissue fit)")
     outline = resolve_mode(outline, case) if use_tissue and solver == "exact" else "off"
     robust = resolve_loss(solver, robust, TISSUE_LOSS if use_tissue else None)
     check_supported(solver, robust, seed)

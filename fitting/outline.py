@@ -366,13 +366,13 @@ def case_term(case, mesh, pri, settings: OutlineSettings = OutlineSettings()) ->
     priors pri (fitting.tissue_fit.PairPriors: the depths grown). ValueError naming what is missing."""
     lines = case.photo.outline
     if not lines:
-        raise ValueError("--outline on: the case has no face outline (photo.outline); docs/case.md says how to "
+        raise ValueError("--face-outline on: the case has no face outline (photo.outline); docs/case.md says how to "
                          "add one")
     marks = {lm.name: np.asarray(lm.xyz_mm, float) for lm in case.skull_landmarks}
     try:
         face_box(marks, settings)
     except KeyError as e:
-        raise ValueError(f"--outline on: {e.args[0]} (the face box, fitting/outline.py)") from None
+        raise ValueError(f"--face-outline on: {e.args[0]} (the face box, fitting/outline.py)") from None
     g = grow(np.asarray(mesh.vertices, float), np.asarray(mesh.faces), marks, pri.anchor_mm, pri.depth_mm,
              pri.sd_mm, settings)
     face = np.array([lm.uv_px for lm in case.face_landmarks], float)

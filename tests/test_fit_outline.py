@@ -1,5 +1,5 @@
 """The face outline's term in the tissue MAP fit (fitting/outline.py): its residuals, Jacobian, containment, the
-fit with it, and `digibot fit --outline` (docs/fitting.md "The face outline")."""
+fit with it, and `digibot fit --face-outline` (docs/fitting.md "The face outline")."""
 from __future__ import annotations
 
 import math

@@ -134,6 +134,6 @@ def test_a_fit_with_the_outline_is_reported_as_such(tissue_case, tmp_path):
     assert "<td>outline</td><td>on (" in html
     with pytest.raises(ValueError, match="no face outline"):
         fit_case(res.case, base_dir=res.case_path.parent, outline="on")
-    with pytest.raises(ValueError, match="--outline on needs the tissue model"):
+    with pytest.raises(ValueError, match="--face-outline on needs the tissue model"):
         fit_case(case, base_dir=res.case_path.parent, outline="on", use_tissue=False)
     assert isinstance(FitResult.model_validate(on.model_dump()), FitResult)
