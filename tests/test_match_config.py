@@ -8,7 +8,9 @@ from matching.scores import SCORES
 def test_shipped_calibration_has_provenance_and_bounded_lrs():
     cal = CalibrationModel.load(DEFAULT_PATH)
     p = cal.provenance
-    assert p is not None and p.command.startswith("bench/match.py") and "--calibration-only" in p.command
+    assert p is not None and p.command.startswith("bench/match.py")
+    assert "--calibration-only" in p.command or "--write-calibration" in p.command  # the one regenerating command
+    assert p.model == "map"  # fitted on the default model's scores, which compare_pair and digibot fit use
     assert p.n_matches > 0 and p.n_mismatches > p.n_matches and p.n_skulls >= 3
     assert set(cal.features) <= set(SCORES) and len(cal.bootstrap) >= 50
     lo, hi = cal.elub_log10
