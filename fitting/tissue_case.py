@@ -57,20 +57,14 @@ def fit_tissue_case(case, pairs, mesh, robust: str | None = "huber", outline: st
     from fitting import tissue
     from fitting.solve import focal_range_px
     from fitting.tissue_check import focal_at_bound
-    from fitting.tissue_pairs import build_priors, model_id
+    from fitting.tissue_pairs import model_id
     from fitting.validate import check_inputs
 
-    base = tissue.load_table()
-    table = tissue.with_overrides(base, case.tissue)
     cranial = [p.cranial for p in pairs]
-    missing = [c for c in cranial if c not in table]
-    table_all = {**table, **{c: tissue.generic_depth(c, base) for c in missing}}
     X = np.array([p.skull.xyz_mm for p in pairs], float)
     table_pairs = tissue.load_pairs()  # each pair's direction model (config/tissue_depths.json)
-    # build_priors knows a generic pair by its absence from the table it is given: a case override that is the
-    # generic prior itself (the demo writes them into the case so the report lists them) stays generic
-    known = {c: t for c, t in table.items() if not _is_generic(c, t, base)}
-    pri = build_priors(mesh, cranial, X, known, [p.facial for p in pairs], generic=table_all.get, pairs=table_pairs)
+    pri, table_all, missing = priors_for(cranial, X, [p.facial for p in pairs], case.tissue, mesh=mesh,
+                                         pairs=table_pairs)
     uv = np.array([p.face.uv_px for p in pairs], float)
     photo = case.photo
     size = (photo.width_px, photo.height_px)
@@ -84,6 +78,28 @@ def fit_tissue_case(case, pairs, mesh, robust: str | None = "huber", outline: st
     return CaseTissueFit(fit, tf.skin_mm, [float(d) for d in tf.depths_mm], missing,
                          model_id(table_all, model, ol.model_settings(outline), pairs=table_pairs), tf,
                          [float(table_all[c].depth_mm) for c in cranial], pri, uv, fr, model)
+
+
+def priors_for(cranial, points_mm, facial, overrides, mesh=None, normals=None, base=None, pairs=None):
+    """(PairPriors, table_all, missing) of the pairs anchored at `cranial` (points_mm (n, 3)) under the table
+    with a case's tissue `overrides`: the one place `digibot fit` and `matching.compare` build the prior.
+    table_all: cranial name -> TissueDepth with the generic prior filled in for `missing` (names the table
+    lacks). mesh or normals ((n, 3) outward bone normals) as fitting.tissue_pairs.build_priors takes them;
+    base / pairs: the loaded table and direction models (default config/tissue_depths.json)."""
+    from fitting import tissue
+    from fitting.tissue_pairs import build_priors
+
+    base = tissue.load_table() if base is None else base
+    pairs = tissue.load_pairs() if pairs is None else pairs
+    table = tissue.with_overrides(base, overrides or [])
+    missing = [c for c in cranial if c not in table]
+    table_all = {**table, **{c: tissue.generic_depth(c, base) for c in missing}}
+    # build_priors knows a generic pair by its absence from the table it is given: a case override that is the
+    # generic prior itself (the demo writes them into the case so the report lists them) stays generic
+    known = {c: t for c, t in table.items() if not _is_generic(c, t, base)}
+    pri = build_priors(mesh, list(cranial), points_mm, known, list(facial), generic=table_all.get, pairs=pairs,
+                       normals=normals)
+    return pri, table_all, missing
 
 
 def _is_generic(cranial: str, entry, base) -> bool:

@@ -75,12 +75,12 @@ class MapModel:
 
     def priors(self, skull: SkullRecord, cranial, facial):
         """PairPriors of the pairs, the skull record's bone normals standing in for the mesh's."""
-        from fitting.tissue_pairs import build_priors
+        from fitting.tissue_case import priors_for
 
         X = np.array([skull.landmarks[c] for c in cranial], float)
         N = np.array([skull.normals[c] for c in cranial], float)
-        return build_priors(None, list(cranial), X, self.table_for(cranial), list(facial), pairs=self._pairs,
-                            normals=N)
+        return priors_for(list(cranial), X, list(facial), self.overrides, normals=N, base=self._base,
+                          pairs=self._pairs)[0]
 
     def fit(self, pri, uv, photo: PhotoRecord):
         """(fitting.solve.Fit, TissueFit) of the photograph's landmarks uv (n, 2) px under the priors."""
