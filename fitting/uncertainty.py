@@ -117,15 +117,13 @@ def outline(mask: np.ndarray, box, n_points: int = 200) -> tuple[np.ndarray, np.
     a = np.stack((np.interp((q + d) % s[-1], s, closed[:, 0]), np.interp((q + d) % s[-1], s, closed[:, 1])), axis=1)
     b = np.stack((np.interp((q - d) % s[-1], s, closed[:, 0]), np.interp((q - d) % s[-1], s, closed[:, 1])), axis=1)
     tan = a - b
-    nrm = np.stack((tan[:, 1], -tan[:, 0]), axis=1)
+    # outward for the contour's own turning sense (the sign of its shoelace area), one sign for all points: a
+    # per-point probe of the mask flipped single normals where the edge is ragged (a scan hole at the rim), and
+    # the band's edges, smoothed over neighbours for display, then zigzagged between the two senses
+    x, y = closed[:, 0], closed[:, 1]
+    turning = np.sign(np.sum(x[:-1] * y[1:] - x[1:] * y[:-1])) or 1.0
+    nrm = turning * np.stack((tan[:, 1], -tan[:, 0]), axis=1)
     nrm /= np.maximum(np.linalg.norm(nrm, axis=1), 1e-12)[:, None]
-    # outward: a step along the normal leaves the mask
-    probe = np.round(pts + 3 * nrm).astype(int)
-    h, w = mask.shape
-    ok = (probe[:, 0] >= 0) & (probe[:, 0] < w) & (probe[:, 1] >= 0) & (probe[:, 1] < h)
-    inside = np.zeros(len(pts), bool)
-    inside[ok] = mask[probe[ok, 1], probe[ok, 0]] > 0
-    nrm[inside] *= -1
     return pts + np.array(box[:2]), nrm
 
 

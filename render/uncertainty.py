@@ -103,18 +103,31 @@ def draw(img: np.ndarray, polygons: dict, opacity: float = 0.35) -> np.ndarray:
     th = max(1, round(1.5 * s))
     fix = lambda p: np.round(np.asarray(p) * 16).astype(np.int32).reshape(-1, 1, 2)  # shift=4
     if "outer" in polygons:
-        outer = np.zeros(out.shape[:2], np.uint8)
-        inner = np.zeros(out.shape[:2], np.uint8)
-        cv2.fillPoly(outer, [fix(polygons["outer"])], 1, cv2.LINE_AA, 4)
-        cv2.fillPoly(inner, [fix(polygons["inner"])], 1, cv2.LINE_AA, 4)
-        band = (outer > 0) & ~(inner > 0)
+        band = band_mask(out.shape[:2], polygons["outer"], polygons["inner"])
         out[band] = ((1 - opacity) * out[band] + opacity * np.array(BAND_RGB)).astype(np.uint8)
-        for k in ("outer", "inner"):
-            cv2.polylines(out, [fix(polygons[k])], True, BAND_RGB, th, cv2.LINE_AA, 4)
+        edges, _ = cv2.findContours(band.astype(np.uint8), cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
+        cv2.drawContours(out, edges, -1, BAND_RGB, th, cv2.LINE_AA)
     for e in polygons.get("ellipses", []):  # to scale, with a dot at the projected landmark
         cv2.polylines(out, [fix(e)], True, ELLIPSE_RGB, th, cv2.LINE_AA, 4)
         cv2.circle(out, tuple(fix(np.mean(e, axis=0))[0, 0]), 16, ELLIPSE_RGB, -1, cv2.LINE_AA, 4)
     return out
+
+
+def band_mask(shape, outer: np.ndarray, inner: np.ndarray) -> np.ndarray:
+    """(H, W) bool: the union of the quadrilaterals between consecutive outline points' inner and outer edges
+    (outer, inner (n, 2) px, closed). Not the outer polygon minus the inner one: where the outline turns
+    sharply (a notch, a concave stretch) neighbouring normals cross, the edge polygons self-intersect, and
+    an even-odd fill and their polylines drew zigzags and gaps that are not in the band."""
+    import cv2
+
+    o, i = np.asarray(outer, float), np.asarray(inner, float)
+    n = len(o)
+    mask = np.zeros(shape, np.uint8)
+    for k in range(n):
+        j = (k + 1) % n
+        quad = np.round(np.array([o[k], o[j], i[j], i[k]]) * 16).astype(np.int32).reshape(-1, 1, 2)
+        cv2.fillPoly(mask, [quad], 1, cv2.LINE_8, 4)
+    return mask > 0
 
 
 def legend(img: np.ndarray, band_note: str, ellipse_px: float | None = None) -> np.ndarray:

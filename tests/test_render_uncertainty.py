@@ -137,3 +137,23 @@ def test_a_fit_with_the_outline_is_reported_as_such(tissue_case, tmp_path):
     with pytest.raises(ValueError, match="--face-outline on needs the tissue model"):
         fit_case(case, base_dir=res.case_path.parent, outline="on", use_tissue=False)
     assert isinstance(FitResult.model_validate(on.model_dump()), FitResult)
+
+
+@pytest.mark.parametrize("clockwise", [False, True])
+def test_outline_normals_all_point_outward_on_a_ragged_silhouette(clockwise):
+    """A scanned skull's silhouette has holes just inside its rim (where the scan has holes) and specks just off
+    it: every normal must still point out of the shape, or the band drawn about it (smoothed over neighbours)
+    zigzags."""
+    from fitting import uncertainty as unc
+
+    yy, xx = np.mgrid[0:400, 0:400]
+    r = np.hypot(xx - 200, yy - 200)
+    mask = (r < 150).astype(np.uint8)
+    dashes = np.arctan2(yy - 200, xx - 200) % 0.2 < 0.1
+    mask[(np.abs(r - 147) < 1.0) & dashes] = 0  # holes inside the rim
+    mask[(np.abs(r - 153) < 1.0) & ~dashes] = 1  # specks outside it, not joined to it
+    if clockwise:
+        mask = mask[:, ::-1].copy()
+    pts, nrm = unc.outline(mask, (10, 20, 400, 400), 200)
+    radial = pts - np.array([210.0, 220.0])
+    assert np.all(np.sum(radial * nrm, axis=1) > 0)
