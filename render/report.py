@@ -207,13 +207,17 @@ def build_html(inp: ReportInputs) -> str:
 
     # ---- landmarks
     parts.append("<h2>Landmarks</h2>")
-    rows = [[lm.name, _fmt(lm.uv_px[0], 1), _fmt(lm.uv_px[1], 1)] for lm in case.face_landmarks]
-    parts.append("<p>Facial (on the photograph, px; origin top-left pixel centre, u right, v down):</p>")
-    parts.append(_table(["facial landmark", "u px", "v px"], rows))
-    rows = [[lm.name, *(_fmt(c, 2) for c in lm.xyz_mm), "—" if lm.vertex is None else lm.vertex]
-            for lm in case.skull_landmarks]
+    rows = [[lm.name, _fmt(lm.uv_px[0], 1), _fmt(lm.uv_px[1], 1), *_origin_cells(lm.origin)]
+            for lm in case.face_landmarks]
+    parts.append("<p>Facial (on the photograph, px; origin top-left pixel centre, u right, v down). Each landmark's "
+                 "provenance: how it was placed (detector, registration, import, examiner), its source, and whether "
+                 "the examiner moved it afterwards:</p>")
+    parts.append(_table(["facial landmark", "u px", "v px", "placed by", "source", "moved by the examiner"], rows))
+    rows = [[lm.name, *(_fmt(c, 2) for c in lm.xyz_mm), "—" if lm.vertex is None else lm.vertex,
+             *_origin_cells(lm.origin)] for lm in case.skull_landmarks]
     parts.append("<p>Cranial (on the skull mesh, mm, skull frame: +x anterior, +y the skull's left, +z up):</p>")
-    parts.append(_table(["cranial landmark", "x mm", "y mm", "z mm", "vertex"], rows))
+    parts.append(_table(["cranial landmark", "x mm", "y mm", "z mm", "vertex", "placed by", "source",
+                         "moved by the examiner"], rows))
 
     # ---- camera
     parts.append("<h2>Fitted camera</h2>")
@@ -295,6 +299,12 @@ def build_html(inp: ReportInputs) -> str:
         parts.append(_table(["step", "s"], [[k, f"{v:.2f}"] for k, v in inp.timings_s.items()]))
     parts.append("</body></html>")
     return "\n".join(parts)
+
+
+def _origin_cells(origin) -> list[str]:
+    """A landmark's provenance as report cells: kind, source, moved (digibot.schemas.Origin)."""
+    kind = "not recorded (case file before version 3)" if origin.kind == "unknown" else origin.kind
+    return [kind, origin.source or "—", "yes" if origin.moved else "no"]
 
 
 def uncertainty_section(case: Case, fit: FitResult) -> list[str]:

@@ -88,3 +88,25 @@ def test_report_loads_in_chromium_offline_and_shows_the_overlay(rendered):
     png = cv2.imread(str(out / "overlay.png"))
     png = cv2.resize(png, (img.shape[1], img.shape[0]), interpolation=cv2.INTER_AREA)
     assert np.abs(img.astype(int) - png.astype(int)).mean() < 12
+
+
+def test_report_shows_each_landmarks_provenance_and_whether_the_examiner_moved_it(rendered):
+    """The examiner files where every landmark came from (detector, registration, import, examiner) and which
+    ones they moved: the report lists it per landmark, escaped."""
+    from digibot.schemas import Origin
+    from render import report
+
+    res, fit, _ = rendered
+    case = Case.load(res.case_path)
+    face = case.face_landmarks[0].model_copy(update={"origin": Origin(kind="detector", source="<b>dlib 19.24</b>",
+                                                                      moved=True)})
+    skull = case.skull_landmarks[0].model_copy(update={"origin": Origin(kind="registration", source="embedded skull")})
+    case = case.model_copy(update={"face_landmarks": [face, *case.face_landmarks[1:]],
+                                   "skull_landmarks": [skull, *case.skull_landmarks[1:]]})
+    text = report.build_html(report.ReportInputs(case, fit))
+    assert "moved by the examiner" in text and "placed by" in text
+    assert "&lt;b&gt;dlib 19.24&lt;/b&gt;" in text and "<b>dlib" not in text
+    row = re.search(rf"<tr><td>{face.name}</td>.*?</tr>", text).group(0)
+    assert "<td>detector</td>" in row and "<td>yes</td>" in row
+    row = re.search(rf"<tr><td>{skull.name}</td><td>[-\d.]+</td>.*?</tr>", text).group(0)
+    assert "<td>registration</td><td>embedded skull</td><td>no</td>" in row
