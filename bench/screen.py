@@ -213,8 +213,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="300 photos (a development run)")
     ap.add_argument("--photos", type=int, default=None, help="photo records (default 10 000; --quick 300)")
-    ap.add_argument("--fit", choices=["profile", "free"], default="profile",
-                    help="compare's default 'profile' (the issue's comparison) or its ~10x faster 'free'")
+    ap.add_argument("--fit", choices=["map", "previous"], default="map",
+                    help="compare's default 'map' (the tissue MAP fit: the issue's comparison) or 'previous' "
+                         "(uncalibrated)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", action="store_true", help="print the JSON object after the table")
     ap.add_argument("--no-postgres", action="store_true", help="skip the PostgreSQL write rate")

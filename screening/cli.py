@@ -21,8 +21,9 @@ PROG = "digibot screen"
 
 
 def _common(ap):
-    ap.add_argument("--fit", dest="fit_mode", choices=["profile", "free"], default="profile",
-                    help="today's fit as digibot compare runs it (free: its two-pass core, ~10x faster)")
+    ap.add_argument("--fit", dest="fit_mode", choices=["map", "previous"], default="map",
+                    help="the comparison's fit, as digibot compare --model: map (default: the tissue MAP fit of "
+                         "digibot fit) or previous (the fit before it, two-pass, needs --calibration none)")
     ap.add_argument("--calibration", default=None,
                     help="calibration JSON (default: config/match_calibration.json when present; "
                     "'none': no LR, ranked by the residual, which is no better than chance)")

@@ -48,18 +48,18 @@ class Recording:
         return f
 
 
-def default_model(calibration_path=None, fit: str = "profile"):
+def default_model(calibration_path=None, fit: str = "map"):
     """The model of `digibot compare` with its defaults and the default calibration when present ("none": no
-    calibration, so no LR). fit 'free': compare's faster two-pass fit (`--fit free`)."""
+    calibration, so no LR). fit 'map': the tissue MAP fit (`digibot compare --model map`, the default);
+    'previous': the fit before it, in its faster two-pass form (its scores have no calibration of their own)."""
     from matching import compare as C
     from matching.calibration import DEFAULT_PATH, CalibrationModel
 
     path = calibration_path or (DEFAULT_PATH if DEFAULT_PATH.exists() else None)
     cal = CalibrationModel.load(path) if path and path != "none" else None
-    if hasattr(C, "TodayModel"):
-        return C.TodayModel(calibration=cal, focal=fit)
-    # with the tissue MAP model as compare's default, the two-pass fit is the previous model's
-    return C.MapModel(calibration=cal) if fit == "profile" else C.PreviousModel(calibration=cal, focal="free")
+    if fit not in ("map", "previous"):
+        raise ValueError(f"--fit: {fit!r} is not one of map, previous")
+    return C.MapModel(calibration=cal) if fit == "map" else C.PreviousModel(calibration=cal, focal="free")
 
 
 def fit_of(last):

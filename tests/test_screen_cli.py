@@ -29,7 +29,7 @@ def inputs(tmp_path_factory):
 
 def _run(argv, capsys, fast=True):
     if fast and argv[0] != "import":  # the two-pass fit, no LR: these tests are about the command, not the scores
-        argv = [*argv, "--fit", "free"] + ([] if "--calibration" in argv else ["--calibration", "none"])
+        argv = [*argv, "--fit", "previous"] + ([] if "--calibration" in argv else ["--calibration", "none"])
     code = cli.main([str(a) for a in argv])
     out = capsys.readouterr()
     return code, out.out, out.err

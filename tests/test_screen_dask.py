@@ -22,7 +22,7 @@ def inputs(tmp_path_factory):
     d = tmp_path_factory.mktemp("screen")
     H.write_photos(d / "photos", H.photo_records(3, 2))
     skulls = [(photos.read_skull(p), str(p)) for p in H.write_skulls(d / "skulls")]
-    return photos.read_photo_dir(d / "photos"), skulls, engine.default_model("none", fit="free")
+    return photos.read_photo_dir(d / "photos"), skulls, engine.default_model("none", fit="previous")
 
 
 def _table(eng):

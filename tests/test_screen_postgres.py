@@ -36,7 +36,7 @@ def _rows(url):
 
 def test_a_screen_on_postgresql_equals_the_sqlite_one(pg_url, inputs, tmp_path, capsys):
     d, skulls = inputs
-    args = [*map(str, skulls), "--photos", str(d / "photos"), "--workers", "0", "--no-progress", "--fit", "free",
+    args = [*map(str, skulls), "--photos", str(d / "photos"), "--workers", "0", "--no-progress", "--fit", "previous",
             "--calibration", "none"]
     assert cli.main([*args, "--db", pg_url, "--out", str(tmp_path / "pg")]) == 0
     lite = f"sqlite:///{tmp_path / 'r.sqlite'}"
@@ -47,7 +47,7 @@ def test_a_screen_on_postgresql_equals_the_sqlite_one(pg_url, inputs, tmp_path, 
     assert cli.main([*args, "--db", pg_url, "--out", str(tmp_path / "pg")]) == 0
     assert "0 computed now, 4 already stored" in capsys.readouterr().out
     assert len(_rows(pg_url)) == 4
-    assert cli.main(["report", "--db", pg_url, "--out", str(tmp_path / "rep"), "--top", "3", "--fit", "free",
+    assert cli.main(["report", "--db", pg_url, "--out", str(tmp_path / "rep"), "--top", "3", "--fit", "previous",
                      "--calibration", "none"]) == 0
     html = next((tmp_path / "rep").glob("*/summary.html")).read_text()
     assert html.count("<svg") == 3

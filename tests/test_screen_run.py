@@ -25,7 +25,7 @@ def inputs(tmp_path_factory):
 @pytest.fixture(scope="module")
 def quick():
     """compare's two-pass fit (~10x faster), no calibration: for tests about storage, not about scores."""
-    return engine.default_model("none", fit="free")
+    return engine.default_model("none", fit="previous")
 
 
 def _rows(eng):
