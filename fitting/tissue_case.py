@@ -92,14 +92,22 @@ def priors_for(cranial, points_mm, facial, overrides, mesh=None, normals=None, b
     base = tissue.load_table() if base is None else base
     pairs = tissue.load_pairs() if pairs is None else pairs
     table = tissue.with_overrides(base, overrides or [])
-    missing = [c for c in cranial if c not in table]
-    table_all = {**table, **{c: tissue.generic_depth(c, base) for c in missing}}
+    table_all, missing = with_generic(table, cranial, base)
     # build_priors knows a generic pair by its absence from the table it is given: a case override that is the
     # generic prior itself (the demo writes them into the case so the report lists them) stays generic
     known = {c: t for c, t in table.items() if not _is_generic(c, t, base)}
     pri = build_priors(mesh, list(cranial), points_mm, known, list(facial), generic=table_all.get, pairs=pairs,
                        normals=normals)
     return pri, table_all, missing
+
+
+def with_generic(table, cranial, base):
+    """(table with the generic prior (fitting.tissue.generic_depth on `base`) filled in for the `cranial` names
+    it lacks, those names): the table a fit of these pairs uses and records in its model_id."""
+    from fitting import tissue
+
+    missing = [c for c in cranial if c not in table]
+    return {**table, **{c: tissue.generic_depth(c, base) for c in missing}}, missing
 
 
 def _is_generic(cranial: str, entry, base) -> bool:

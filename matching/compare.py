@@ -62,10 +62,9 @@ class MapModel:
 
     def table_for(self, cranial) -> dict:
         """The table the fit uses for these pairs: overrides applied, the generic prior where none has a depth."""
-        from fitting import tissue
+        from fitting.tissue_case import with_generic
 
-        missing = [c for c in cranial if c not in self._table]
-        return {**self._table, **{c: tissue.generic_depth(c, self._base) for c in missing}}
+        return with_generic(self._table, cranial, self._base)[0]
 
     def model_id(self, cranial) -> str:
         """fitting.tissue_pairs.model_id of the fit on these pairs: the id `digibot fit` records."""
